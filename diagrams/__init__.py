@@ -1,0 +1,1 @@
+"""Diagram builders of lflh-drake (installed as ``lflh_drake.diagrams``)."""

@@ -1,0 +1,1 @@
+"""BARN worlds: loader, validation, cellular-automaton generator and plots."""

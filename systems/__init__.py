@@ -1,0 +1,1 @@
+"""Drake LeafSystems of lflh-drake (installed as ``lflh_drake.systems``)."""
