@@ -28,7 +28,7 @@ from pydrake.systems.primitives import LogVectorOutput, RandomSource, VectorLog,
 from lflh_drake.datasets import PLAN_DT, PLAN_LENGTH, PlanDataset, cut_plans
 from lflh_drake.exploration import ExplorationConfig, exploration_preset
 from lflh_drake.odometry import OdometryMeasurements, smooth_odometry
-from lflh_drake.robots import JACKAL, JackalConfig
+from lflh_drake.robots import JackalConfig
 from lflh_drake.systems.jackal_meshcat_visualizer import JackalMeshcatVisualizer
 from lflh_drake.systems.jackal_plant import JackalPlant
 from lflh_drake.systems.lidar import Lidar2D
@@ -85,10 +85,14 @@ class CollectionHandles:
 
 def build_open_space_collection(
     settings: CollectionSettings,
-    scale_errors: np.ndarray,
+    unit_scale_noise: np.ndarray,
     meshcat: Meshcat | None = None,
 ) -> tuple[Diagram, CollectionHandles]:
-    """Build the collection diagram; ``scale_errors`` are the run's encoder scale errors."""
+    """Build the collection diagram.
+
+    ``unit_scale_noise``: two standard-normal samples that fix the run's encoder scale
+    errors (see :class:`~lflh_drake.systems.odometry_sensors.OdometrySensors`).
+    """
     robot = settings.robot
     exploration = settings.exploration
     odometry_period = 1.0 / robot.odometry.rate_hz
@@ -100,7 +104,7 @@ def build_open_space_collection(
         RandomSource(RandomDistribution.kUniform, 2, exploration.period),
     )
     sensors = builder.AddNamedSystem(
-        "odometry_sensors", OdometrySensors(robot.odometry, scale_errors)
+        "odometry_sensors", OdometrySensors(robot.odometry, unit_scale_noise)
     )
     sensor_noise = builder.AddNamedSystem(
         "odometry_noise", RandomSource(RandomDistribution.kGaussian, 5, odometry_period)
@@ -148,8 +152,8 @@ def run_collection(
     errors are seeded from ``settings.seed``.
     """
     rng = np.random.default_rng(settings.seed)
-    scale_errors = rng.normal(0.0, settings.robot.odometry.encoder_scale_std, size=2)
-    diagram, handles = build_open_space_collection(settings, scale_errors, meshcat)
+    unit_scale_noise = rng.standard_normal(2)
+    diagram, handles = build_open_space_collection(settings, unit_scale_noise, meshcat)
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     diagram.SetRandomContext(context, RandomGenerator(settings.seed))
@@ -182,7 +186,10 @@ def run_collection(
     plans, starts = cut_plans(trajectory, settings.plan_length, settings.stride)
     truth_plans, _ = cut_plans(truth, settings.plan_length, settings.stride)
     run_settings = settings.to_dict()
-    run_settings["encoder_scale_errors"] = scale_errors.tolist()
+    run_settings["encoder_scale_errors"] = (
+        unit_scale_noise * settings.robot.odometry.encoder_scale_std
+    ).tolist()
+    run_settings["estimated_encoder_scale_errors"] = smoothed.encoder_scale_errors.tolist()
     return PlanDataset(
         plans=plans,
         dt=PLAN_DT,

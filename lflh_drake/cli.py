@@ -72,9 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
 
-    collect = verbs.add_parser(
-        "collect", help="random exploration in open space -> DIR/plans.npz"
-    )
+    collect = verbs.add_parser("collect", help="random exploration in open space -> DIR/plans.npz")
     collect.add_argument(
         "--max-speed",
         required=True,

@@ -21,11 +21,12 @@ import numpy as np
 
 from lflh_drake.robots import LidarConfig
 
-# Ray-obstacle pairs evaluated at once; bounds the temporaries to a few tens of MB.
+# (beam, obstacle) elements evaluated at once: about ten float64 temporaries of this
+# length, ~80 MB, however large the batch.
 _MAX_ELEMENTS_PER_CHUNK = 1 << 20
 # Widening (rad) of each obstacle's angular window, so that a beam exactly on the window
 # edge is still tested; a beam outside the true silhouette fails the exact test anyway.
-_WINDOW_MARGIN = 1e-9
+_WINDOW_MARGIN = 1e-7
 
 
 def _readonly_float_array(value: object) -> np.ndarray:
@@ -44,7 +45,7 @@ class Obstacles2D:
         rotations: (K,) angle of the ellipse's x axis from W's x axis (rad).
 
     Only plain arrays are held, so a set pickles and travels through a Drake
-    ``AbstractValue`` port. The arrays are read-only: the set is a value, not a buffer.
+    ``AbstractValue`` port. The arrays are read-only copies: the set is a value.
     """
 
     centers: np.ndarray
@@ -130,6 +131,11 @@ class Obstacles2D:
     def __len__(self) -> int:
         return self.centers.shape[0]
 
+    def __reduce__(self) -> tuple[type, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        # Unpickling and copy.deepcopy (Drake's Value[object] clone) go through the
+        # constructor, so copies are validated and read-only too.
+        return (Obstacles2D, (self.centers, self.semi_axes, self.rotations))
+
 
 def sensor_pose(X_WB: np.ndarray, p_BS: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Position p_WS and yaw of a sensor S mounted at p_BS on a planar body B.
@@ -195,8 +201,8 @@ def cast_rays(
 
     Conventions:
         - A beam that hits nothing within ``range_max`` returns ``range_max``.
-        - A sensor origin strictly inside an obstacle returns ``range_min`` on every beam
-          of that scan: the sensor is occluded, as it would be by a body touching it.
+        - A sensor origin inside an obstacle, or on its boundary, returns ``range_min`` on
+          every beam of that scan: the sensor is occluded, as by a body touching it.
         - All ranges are clipped to ``[range_min, range_max]``.
 
     Args:
@@ -309,114 +315,233 @@ def _cast_rays_windowed(
     valid: np.ndarray,
     range_max: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Validated core of :func:`cast_rays`: (N, M) ranges and an (N,) inside flag.
+    """Validated core of :func:`cast_rays`: (N, M) ranges and an (N,) sensor-inside flag.
 
     Shapes: p_WS (N, 2), yaw_WS (N,), centers and semi_axes (1 or N, K, 2), rotations
     (1 or N, K), valid (N, K). Misses read range_max; hits may exceed it.
 
-    Each (scan, obstacle) pair is tested only against the beams inside the angular window
-    of the obstacle's bounding circle, seen from the sensor: a BARN cylinder 2 m away spans
-    ~6 of 720 beams, so the work is a small fraction of scans x obstacles x beams.
+    Each (scan, obstacle) pair is tested only on the beams inside the obstacle's exact
+    angular silhouette seen from the sensor: a BARN cylinder 2 m away spans ~6 of 720
+    beams, so the work is a small fraction of scans x obstacles x beams.
     """
     num_scans, num_obstacles = valid.shape
     num_beams = beam_angles.shape[0]
     ranges = np.full(num_scans * num_beams, range_max)
-    sensor_inside = np.zeros(num_scans, dtype=bool)
 
     scan_of_pair, slot_of_pair = np.nonzero(valid)
-    per_scan_obstacles = centers.shape[0] > 1
-    obstacle_row = (
-        scan_of_pair * num_obstacles + slot_of_pair if per_scan_obstacles else slot_of_pair
-    )
+    if centers.shape[0] > 1:  # per-scan obstacles
+        obstacle_row = scan_of_pair * num_obstacles + slot_of_pair
+    else:
+        obstacle_row = slot_of_pair
     semi_axes = semi_axes.reshape(-1, 2)[obstacle_row]
-    # Sensor origin S relative to the ellipse centre C, in W.
-    p_CS_W = p_WS[scan_of_pair] - centers.reshape(-1, 2)[obstacle_row]
-    distance = np.hypot(p_CS_W[:, 0], p_CS_W[:, 1])
-    bounding_radius = semi_axes.max(axis=1)
-    in_range = distance - bounding_radius < range_max
-    scan_of_pair = scan_of_pair[in_range]
-    obstacle_row = obstacle_row[in_range]
-    semi_axes = semi_axes[in_range]
-    p_CS_W = p_CS_W[in_range]
-    distance = distance[in_range]
-    bounding_radius = bounding_radius[in_range]
-    yaw = yaw_WS[scan_of_pair]
+    p_CS_W = p_WS[scan_of_pair] - centers.reshape(-1, 2)[obstacle_row]  # centre C to sensor S
+    # No hit can be nearer than the distance to the bounding circle.
+    in_range = np.hypot(p_CS_W[:, 0], p_CS_W[:, 1]) - semi_axes.max(axis=1) < range_max
+    if not in_range.all():
+        scan_of_pair, obstacle_row = scan_of_pair[in_range], obstacle_row[in_range]
+        semi_axes, p_CS_W = semi_axes[in_range], p_CS_W[in_range]
 
-    # Sensor in the ellipse frame E, scaled so that the ellipse is the unit circle.
-    rotation = rotations.reshape(-1)[obstacle_row]
-    cos_rot, sin_rot = np.cos(rotation), np.sin(rotation)
-    p_CS_E = np.stack(
+    # Express everything in the sensor frame S; psi is the ellipse's x axis in S.
+    yaw = yaw_WS[scan_of_pair]
+    cos_yaw, sin_yaw = np.cos(yaw), np.sin(yaw)
+    p_CS_S = np.stack(
         [
-            cos_rot * p_CS_W[:, 0] + sin_rot * p_CS_W[:, 1],
-            -sin_rot * p_CS_W[:, 0] + cos_rot * p_CS_W[:, 1],
+            cos_yaw * p_CS_W[:, 0] + sin_yaw * p_CS_W[:, 1],
+            -sin_yaw * p_CS_W[:, 0] + cos_yaw * p_CS_W[:, 1],
         ],
         axis=1,
     )
-    inverse_axes_squared = 1.0 / semi_axes**2
-    # |q + t e|^2 = 1 in scaled coordinates is A t^2 + 2 Bh t + C = 0 with, for the beam
-    # direction e (a unit vector in S), A = e' Q_S e and Bh = g_S . e, where Q_S is the
-    # ellipse's quadratic form and g_S = Q_S p_CS, both expressed in S.
-    constant_term = np.sum(p_CS_E**2 * inverse_axes_squared, axis=1) - 1.0
-    sensor_inside[scan_of_pair[constant_term < 0.0]] = True
-    outside = constant_term >= 0.0
-    g_E = p_CS_E * inverse_axes_squared
-    psi = rotation - yaw  # ellipse x axis in S
+    psi = rotations.reshape(-1)[obstacle_row] - yaw
     cos_psi, sin_psi = np.cos(psi), np.sin(psi)
-    g_S = np.stack(
-        [cos_psi * g_E[:, 0] - sin_psi * g_E[:, 1], sin_psi * g_E[:, 0] + cos_psi * g_E[:, 1]],
-        axis=1,
-    )
-    q_xx = cos_psi**2 * inverse_axes_squared[:, 0] + sin_psi**2 * inverse_axes_squared[:, 1]
-    q_yy = sin_psi**2 * inverse_axes_squared[:, 0] + cos_psi**2 * inverse_axes_squared[:, 1]
-    q_xy = cos_psi * sin_psi * (inverse_axes_squared[:, 0] - inverse_axes_squared[:, 1])
+    inv_a2, inv_b2 = 1.0 / semi_axes[:, 0] ** 2, 1.0 / semi_axes[:, 1] ** 2
+    # The ellipse is {p : (p - p_C)' Q (p - p_C) <= 1}, Q = R(psi) diag(1/a^2, 1/b^2) R(psi)'.
+    q_xx = cos_psi**2 * inv_a2 + sin_psi**2 * inv_b2
+    q_yy = sin_psi**2 * inv_a2 + cos_psi**2 * inv_b2
+    q_xy = cos_psi * sin_psi * (inv_a2 - inv_b2)
+    # Along the beam p_CS + t e (e a unit vector, t in m): A t^2 + 2 B t + C = 0 with
+    # A = e'Qe, B = g.e, g = Q p_CS, and C = p_CS'Q p_CS - 1 (< 0: sensor inside).
+    g_x = q_xx * p_CS_S[:, 0] + q_xy * p_CS_S[:, 1]
+    g_y = q_xy * p_CS_S[:, 0] + q_yy * p_CS_S[:, 1]
+    c_term = g_x * p_CS_S[:, 0] + g_y * p_CS_S[:, 1] - 1.0
+    # On the boundary counts as inside: a sensor touching an obstacle is occluded.
+    inside = c_term <= 0.0
+    sensor_inside = np.zeros(num_scans, dtype=bool)
+    sensor_inside[scan_of_pair[inside]] = True
+    outside = ~inside
+    scan_of_pair, semi_axes = scan_of_pair[outside], semi_axes[outside]
+    q_xx, q_yy, q_xy = q_xx[outside], q_yy[outside], q_xy[outside]
+    g_x, g_y, c_term = g_x[outside], g_y[outside], c_term[outside]
 
-    # Angular window [lo, lo + 2 half] of the bounding circle, in the beam angles' turn.
-    # A sensor inside the bounding circle (but outside the ellipse) tests every beam.
+    # Silhouette: the beams with a real root, B^2 - A C = e'(g g' - C Q)e >= 0. With
+    # M = g g' - C Q written as mu + rho cos(2 (theta - axis)), det M = -C det Q < 0, so
+    # this is a double cone of half-width h, tan 2h = sqrt(-det M) / -mu; keep the half
+    # facing the obstacle (B < 0 there).
+    m_xx = g_x**2 - c_term * q_xx
+    m_yy = g_y**2 - c_term * q_yy
+    m_xy = g_x * g_y - c_term * q_xy
+    axis = 0.5 * np.arctan2(2.0 * m_xy, m_xx - m_yy)
+    axis = np.where(g_x * np.cos(axis) + g_y * np.sin(axis) < 0.0, axis, axis + np.pi)
+    half_width = 0.5 * np.arctan2(
+        np.sqrt(c_term) / (semi_axes[:, 0] * semi_axes[:, 1]), -0.5 * (m_xx + m_yy)
+    )
+    half_width += _WINDOW_MARGIN
+    # The window [lo, lo + 2h] is placed in the turn starting at the first beam; the part
+    # past that turn wraps to the first beams.
     first_angle = beam_angles[0]
-    full_window = distance <= bounding_radius
-    half_width = np.arcsin(np.minimum(bounding_radius / np.maximum(distance, 1e-300), 1.0))
-    bearing = np.arctan2(-p_CS_W[:, 1], -p_CS_W[:, 0]) - yaw
-    lo = first_angle + np.mod(bearing - half_width - _WINDOW_MARGIN - first_angle, 2.0 * np.pi)
-    hi = lo + 2.0 * (half_width + _WINDOW_MARGIN)
-    window_start = np.where(full_window, 0, np.searchsorted(beam_angles, lo, side="left"))
-    window_end = np.where(full_window, num_beams, np.searchsorted(beam_angles, hi, side="right"))
-    # The part of the window past one turn wraps to the first beams.
-    wrapped_end = np.where(
-        full_window, 0, np.searchsorted(beam_angles, hi - 2.0 * np.pi, side="right")
+    lo = first_angle + np.mod(axis - half_width - first_angle, 2.0 * np.pi)
+    hi = lo + 2.0 * half_width
+    window_start = np.searchsorted(beam_angles, lo, side="left")
+    window_end = np.searchsorted(beam_angles, hi, side="right")
+    wrapped_end = np.searchsorted(beam_angles, hi - 2.0 * np.pi, side="right")
+
+    # One entry per contiguous run of beams: (pair, first beam, number of beams).
+    pair_ids = np.arange(scan_of_pair.shape[0])
+    entry_pair = np.concatenate([pair_ids, pair_ids])
+    entry_start = np.concatenate([window_start, np.zeros_like(wrapped_end)])
+    entry_count = np.concatenate([window_end - window_start, wrapped_end])
+    nonempty = entry_count > 0
+    entry_pair, entry_start, entry_count = (
+        entry_pair[nonempty],
+        entry_start[nonempty],
+        entry_count[nonempty],
     )
 
-    num_pairs = scan_of_pair.shape[0]
-    pair_ids = np.arange(num_pairs)
-    entry_pair = np.concatenate([pair_ids, pair_ids])
-    entry_start = np.concatenate([window_start, np.zeros(num_pairs, dtype=np.intp)])
-    entry_count = np.concatenate([window_end - window_start, wrapped_end])
-    keep = (entry_count > 0) & np.concatenate([outside, outside])
-    entry_pair, entry_start, entry_count = entry_pair[keep], entry_start[keep], entry_count[keep]
-
+    # A(theta) = q_mean + q_half_diff cos 2theta + q_xy sin 2theta.
+    q_mean, q_half_diff = 0.5 * (q_xx + q_yy), 0.5 * (q_xx - q_yy)
     cos_beam, sin_beam = np.cos(beam_angles), np.sin(beam_angles)
+    cos_2beam, sin_2beam = np.cos(2.0 * beam_angles), np.sin(2.0 * beam_angles)
+    scan_offset = scan_of_pair * num_beams
     cumulative = np.cumsum(entry_count)
     total = int(cumulative[-1]) if cumulative.size else 0
     chunk_bounds = np.searchsorted(
         cumulative, np.arange(_MAX_ELEMENTS_PER_CHUNK, total, _MAX_ELEMENTS_PER_CHUNK)
     )
-    for entries in np.split(np.arange(entry_pair.shape[0]), chunk_bounds):
-        counts = entry_count[entries]
-        pair = entry_pair[entries]
-        num_elements = int(counts.sum())
-        element_pair = np.repeat(pair, counts)
-        offsets = np.cumsum(counts) - counts
-        beam = np.repeat(entry_start[entries] - offsets, counts) + np.arange(num_elements)
-        c, s = cos_beam[beam], sin_beam[beam]
+    for pair, start, count in zip(
+        np.split(entry_pair, chunk_bounds),
+        np.split(entry_start, chunk_bounds),
+        np.split(entry_count, chunk_bounds),
+        strict=True,
+    ):
+        # Expand the runs into (pair, beam) elements; np.repeat beats fancy indexing here.
+        num_elements = int(count.sum())
+        beam = np.repeat(start - (np.cumsum(count) - count), count) + np.arange(num_elements)
         a = (
-            q_xx[element_pair] * c * c
-            + 2.0 * q_xy[element_pair] * c * s
-            + q_yy[element_pair] * s * s
+            np.repeat(q_mean[pair], count)
+            + np.repeat(q_half_diff[pair], count) * cos_2beam[beam]
+            + np.repeat(q_xy[pair], count) * sin_2beam[beam]
         )
-        b = g_S[element_pair, 0] * c + g_S[element_pair, 1] * s
-        cc = constant_term[element_pair]
-        discriminant = b * b - a * cc
-        hit = (b < 0.0) & (discriminant >= 0.0)
-        # Smaller root C / (-Bh + sqrt(Bh^2 - A C)): no cancellation near the surface.
-        t = cc[hit] / (np.sqrt(discriminant[hit]) - b[hit])
-        np.minimum.at(ranges, scan_of_pair[element_pair[hit]] * num_beams + beam[hit], t)
+        b = (
+            np.repeat(g_x[pair], count) * cos_beam[beam]
+            + np.repeat(g_y[pair], count) * sin_beam[beam]
+        )
+        c = np.repeat(c_term[pair], count)
+        discriminant = b * b - a * c
+        # Smaller root C / (-B + sqrt(B^2 - A C)), free of cancellation near the surface;
+        # -B > 0 inside the window. Only the window's margin can miss.
+        with np.errstate(invalid="ignore"):
+            distance = np.where(discriminant >= 0.0, c / (np.sqrt(discriminant) - b), np.inf)
+        np.minimum.at(ranges, np.repeat(scan_offset[pair], count) + beam, distance)
     return ranges.reshape(num_scans, num_beams), sensor_inside
+
+
+def add_range_noise(
+    ranges: np.ndarray, standard_normal: np.ndarray, lidar: LidarConfig
+) -> np.ndarray:
+    """Ranges plus ``lidar.noise_std`` times unit Gaussian samples, clipped to the range.
+
+    Beams without a return (at ``range_max``) stay at ``range_max``: there is no echo
+    whose range could be noisy.
+
+    Args:
+        ranges: (..., num_beams) ranges (m), e.g. from :func:`cast_rays`.
+        standard_normal: samples of N(0, 1), the same shape as ``ranges``.
+        lidar: the sensor, for ``noise_std``, ``range_min`` and ``range_max``.
+    """
+    ranges = np.asarray(ranges, dtype=np.float64)
+    standard_normal = np.asarray(standard_normal, dtype=np.float64)
+    if standard_normal.shape != ranges.shape:
+        raise ValueError(
+            f"standard_normal must have the shape of ranges {ranges.shape}, "
+            f"got {standard_normal.shape}"
+        )
+    noisy = np.clip(ranges + lidar.noise_std * standard_normal, lidar.range_min, lidar.range_max)
+    return np.where(ranges >= lidar.range_max, lidar.range_max, noisy)
+
+
+def scan_from_pose(
+    X_WB: np.ndarray,
+    lidar: LidarConfig,
+    obstacles: Obstacles2D,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """The scan(s) of ``lidar`` mounted on a body at pose(s) X_WB among ``obstacles``.
+
+    Args:
+        X_WB: body pose(s) (x, y, yaw) in W (m, rad), shape (3,) or (N, 3). The sensor
+            sits at ``lidar.p_BS`` in B, looking along B's x axis.
+        lidar: beam geometry, range limits and noise.
+        obstacles: the world's obstacles.
+        rng: if given (and ``lidar.noise_std > 0``), adds Gaussian range noise drawn from
+            it; otherwise the scan is exact.
+
+    Returns:
+        Ranges (m), shape (num_beams,) or (N, num_beams), beams ordered right to left.
+    """
+    p_WS, yaw_WS = sensor_pose(X_WB, lidar.p_BS)
+    ranges = cast_rays(
+        p_WS,
+        yaw_WS,
+        lidar.beam_angles,
+        obstacles.centers,
+        obstacles.semi_axes,
+        obstacles.rotations,
+        range_min=lidar.range_min,
+        range_max=lidar.range_max,
+    )
+    if rng is None or lidar.noise_std == 0.0:
+        return ranges
+    return add_range_noise(ranges, rng.standard_normal(ranges.shape), lidar)
+
+
+def signed_distance_to_obstacles(points: np.ndarray, obstacles: Obstacles2D) -> np.ndarray:
+    """Signed distance (m) from each point to the nearest obstacle, negative inside.
+
+    Exact for discs. For an ellipse it is the first-order estimate f / |grad f| of
+    f(q) = |diag(1/a, 1/b) q| - 1 (q the point in the ellipse frame): exact on the
+    boundary and outside along the axes and, since f is convex, never more than the true
+    distance outside (a conservative clearance). Elsewhere it falls short, more so with
+    distance and aspect ratio (by up to ~17% at 2:1, ~36% at 3:1, within four major
+    semi-axes of the centre); inside it estimates the penetration depth.
+
+    Args:
+        points: (N, 2) points in W (m).
+        obstacles: the obstacles.
+
+    Returns:
+        (N,) signed distances; +inf if there are no obstacles.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 2:
+        raise ValueError(f"points must have shape (N, 2), got {points.shape}")
+    if len(obstacles) == 0:
+        return np.full(points.shape[0], np.inf)
+    p_CQ_W = points[:, None, :] - obstacles.centers[None, :, :]  # (N, K, 2)
+    cos_rot, sin_rot = np.cos(obstacles.rotations), np.sin(obstacles.rotations)
+    p_CQ_E = np.stack(
+        [
+            cos_rot * p_CQ_W[..., 0] + sin_rot * p_CQ_W[..., 1],
+            -sin_rot * p_CQ_W[..., 0] + cos_rot * p_CQ_W[..., 1],
+        ],
+        axis=-1,
+    )
+    scaled_norm = np.linalg.norm(p_CQ_E / obstacles.semi_axes, axis=-1)
+    gradient_norm = np.linalg.norm(p_CQ_E / obstacles.semi_axes**2, axis=-1)
+    # At an ellipse's centre the gradient vanishes; the distance there is the minor axis.
+    at_centre = gradient_norm == 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        distance = np.where(
+            at_centre,
+            -obstacles.semi_axes.min(axis=1),
+            scaled_norm * (scaled_norm - 1.0) / gradient_norm,
+        )
+    return distance.min(axis=1)

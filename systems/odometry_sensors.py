@@ -32,20 +32,23 @@ class OdometrySensors(LeafSystem):
     (v (1 + s_v), omega (1 + s_w)) + N(0, diag(encoder_v_std^2, encoder_omega_std^2)).
 
     Parameters: ``noise`` (stds, see :class:`lflh_drake.robots.OdometryNoiseConfig`) and
-    ``scale_errors`` = (s_v, s_w), the run's constant encoder scale errors. The formula
-    is :func:`lflh_drake.odometry.apply_odometry_noise`.
+    ``unit_scale_noise``, two standard-normal samples drawn once per run that set the
+    constant encoder scale errors (s_v, s_w) = unit_scale_noise * encoder_scale_std. The
+    formula is :func:`lflh_drake.odometry.apply_odometry_noise`.
     """
 
     def __init__(
         self,
         noise: OdometryNoiseConfig = JACKAL.odometry,
-        scale_errors: np.ndarray = (0.0, 0.0),
+        unit_scale_noise: np.ndarray = (0.0, 0.0),
     ) -> None:
         super().__init__()
         self._noise = noise
-        self._scale_errors = np.asarray(scale_errors, dtype=float)
-        if self._scale_errors.shape != (2,):
-            raise ValueError(f"scale_errors must have shape (2,), got {self._scale_errors.shape}")
+        self._unit_scale_noise = np.asarray(unit_scale_noise, dtype=float)
+        if self._unit_scale_noise.shape != (2,):
+            raise ValueError(
+                f"unit_scale_noise must have shape (2,), got {self._unit_scale_noise.shape}"
+            )
         self.DeclareVectorInputPort("state", 5)
         self.DeclareVectorInputPort("noise", 5)
         self.DeclareVectorOutputPort("pose_measurement", 3, self._calc_pose)
@@ -54,7 +57,9 @@ class OdometrySensors(LeafSystem):
     def _measure(self, context: Context) -> np.ndarray:
         truth = self.get_input_port(0).Eval(context)[None, :]
         unit_noise = self.get_input_port(1).Eval(context)[None, :]
-        pose, velocity = apply_odometry_noise(truth, unit_noise, self._scale_errors, self._noise)
+        pose, velocity = apply_odometry_noise(
+            truth, unit_noise, self._unit_scale_noise, self._noise
+        )
         return np.concatenate([pose[0], velocity[0]])
 
     def _calc_pose(self, context: Context, output: BasicVector) -> None:

@@ -83,9 +83,7 @@ def test_rollout_constant_command_gives_a_circle():
     states = rollout(np.array([0.0, 0.0, 0.0, v, omega]), np.tile([v, omega], (100, 1)), 0.05)
     radius = v / omega
     centre = np.array([0.0, radius])
-    np.testing.assert_allclose(
-        np.linalg.norm(states[:, :2] - centre, axis=1), radius, rtol=1e-5
-    )
+    np.testing.assert_allclose(np.linalg.norm(states[:, :2] - centre, axis=1), radius, rtol=1e-5)
     np.testing.assert_allclose(states[-1, 2], omega * 5.0, rtol=1e-9)
 
 
