@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common import RandomDistribution, RandomGenerator
-from pydrake.geometry import Meshcat
+from pydrake.geometry import Meshcat, Rgba
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, RandomSource, VectorLog, VectorLogSink
@@ -170,12 +170,14 @@ def run_collection(
         iterator = tqdm(chunks, desc=f"collect {settings.max_speed:g} m/s", unit="sim s")
     for end_time in iterator:
         simulator.AdvanceTo(end_time)
-    if meshcat is not None:
-        meshcat.StopRecording()
-        meshcat.PublishRecording()
-
     samples = int(round(settings.duration / PLAN_DT)) + 1
     truth = _log_data(handles.truth_log.FindLog(context), samples)
+    if meshcat is not None:
+        meshcat.StopRecording()
+        # Animations cannot add geometry over time, so the whole path is drawn once.
+        trail = np.vstack([truth[:, :2].T, np.full(samples, 0.01)])
+        meshcat.SetLine("/lflh/true_path", trail, 2.0, Rgba(0.1, 0.4, 0.9, 1.0))
+        meshcat.PublishRecording()
     measurements = OdometryMeasurements(
         pose=_log_data(handles.pose_log.FindLog(context), samples),
         velocity=_log_data(handles.velocity_log.FindLog(context), samples),
