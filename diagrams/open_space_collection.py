@@ -202,4 +202,6 @@ def run_collection(
         start_times=starts * PLAN_DT,
         trajectory=trajectory,
         truth_trajectory=truth,
+        odometry_pose=measurements.pose,
+        odometry_velocity=measurements.velocity,
     )

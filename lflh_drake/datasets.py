@@ -15,6 +15,8 @@ key               shape, dtype   meaning
 ``seed``          () i8          the run's random seed
 ``trajectory``    (T, 5) f8      the whole smoothed trajectory, world frame
 ``truth_trajectory`` (T, 5) f8   the whole ground-truth trajectory, world frame
+``odometry_pose`` (T, 3) f8      the raw pose feed (x, y, yaw), world frame
+``odometry_velocity`` (T, 2) f8  the raw wheel-encoder velocities (v, omega)
 ``settings``      () str         JSON of the run's settings
 ================  =============  ==========================================================
 
@@ -37,6 +39,16 @@ PLAN_DT = 0.02
 PLAN_COLUMNS = ("x", "y", "yaw", "v", "omega")
 # A plan whose speeds exceed these was not recorded in m/s and rad/s from a Jackal.
 _PLAUSIBLE_SPEED = np.array([5.0, 10.0])
+
+
+_OPTIONAL_ARRAYS = (
+    "truth_plans",
+    "start_times",
+    "trajectory",
+    "truth_trajectory",
+    "odometry_pose",
+    "odometry_velocity",
+)
 
 
 class PlanFileError(ValueError):
@@ -93,6 +105,8 @@ class PlanDataset:
     start_times: np.ndarray | None = None
     trajectory: np.ndarray | None = None
     truth_trajectory: np.ndarray | None = None
+    odometry_pose: np.ndarray | None = None
+    odometry_velocity: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.plans.shape[0]
@@ -107,7 +121,7 @@ def save_plans(path: str | os.PathLike, dataset: PlanDataset) -> None:
         "seed": np.int64(dataset.seed),
         "settings": np.array(json.dumps(dataset.settings, sort_keys=True)),
     }
-    for key in ("truth_plans", "start_times", "trajectory", "truth_trajectory"):
+    for key in _OPTIONAL_ARRAYS:
         value = getattr(dataset, key)
         if value is not None:
             arrays[key] = value
@@ -169,7 +183,7 @@ def load_plans(path: str | os.PathLike) -> PlanDataset:
         validate_plans(plans, dt, str(path))
         optional = {
             key: np.asarray(archive[key], dtype=float)
-            for key in ("truth_plans", "start_times", "trajectory", "truth_trajectory")
+            for key in _OPTIONAL_ARRAYS
             if key in archive.files
         }
         settings = json.loads(str(archive["settings"])) if "settings" in archive.files else {}

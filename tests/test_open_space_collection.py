@@ -100,3 +100,20 @@ def test_cli_rejects_bad_options(capsys):
     assert "minutes" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["collect", "--max-speed", "3.0", "--out", "x"])
+
+
+def test_smoothed_trajectory_beats_both_raw_sources_in_the_diagram(short_run):
+    from lflh_drake.odometry import integrate_encoders, trajectory_errors, velocity_errors
+
+    truth = short_run.truth_trajectory
+    feed = trajectory_errors(short_run.odometry_pose, truth[:, :3])
+    encoders = trajectory_errors(
+        integrate_encoders(short_run.odometry_velocity, 0.02, truth[0, :3]), truth[:, :3]
+    )
+    smoothed = trajectory_errors(short_run.trajectory[:, :3], truth[:, :3])
+    for key in ("position_rmse", "yaw_rmse"):
+        assert smoothed[key] < 0.5 * min(feed[key], encoders[key]), key
+    raw_speed = velocity_errors(short_run.odometry_velocity, truth[:, 3:])
+    smoothed_speed = velocity_errors(short_run.trajectory[:, 3:], truth[:, 3:])
+    assert smoothed_speed["v_rmse"] < raw_speed["v_rmse"]
+    assert smoothed_speed["omega_rmse"] < raw_speed["omega_rmse"]
