@@ -99,8 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--out", default="plans.png")
     show.set_defaults(func=_plans_show)
 
+    from lflh_drake.hallucination.commands import add_hallucinate_parser
+    from lflh_drake.planner.commands import add_planner_parsers
     from lflh_drake.worlds.commands import add_worlds_parser
 
+    add_hallucinate_parser(verbs)
+    add_planner_parsers(verbs)
     add_worlds_parser(verbs)
     return parser
 
@@ -112,7 +116,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (UserError, PlanFileError, WorldFileError, IndexError, ValueError) as error:
+    except (
+        UserError,
+        PlanFileError,
+        WorldFileError,
+        FileNotFoundError,
+        IndexError,
+        ValueError,
+    ) as error:
         print(f"lflh {args.verb}: error: {error}", file=sys.stderr)
         return 2
 

@@ -64,3 +64,11 @@ def atomic_savefig(figure: Any, path: str | os.PathLike, **kwargs: Any) -> None:
     kwargs.setdefault("format", path.suffix.lstrip(".") or "png")
     with atomic_open(path, "wb") as handle:
         figure.savefig(handle, **kwargs)
+
+
+def atomic_torch_save(path: str | os.PathLike, payload: Any) -> None:
+    """``torch.save`` to ``path`` atomically."""
+    import torch
+
+    with atomic_open(path, "wb") as handle:
+        torch.save(payload, handle)

@@ -1,0 +1,53 @@
+"""Reconstruction targets of the shipped hallucinators on freshly collected plans.
+
+    python benchmarks/bench_hallucination.py --minutes 4 --seed 7
+
+Collects new open-space plans with a seed the hallucinators never saw, runs
+``evaluate_hallucinator`` (what ``lflh hallucinate eval`` runs) and prints the metrics with
+the issue's targets: cross-track reconstruction at most 1/3 of the no-obstacle baseline,
+total reconstruction at most 1/2, valid fraction at least 0.9.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from lflh_drake.diagrams.open_space_collection import CollectionSettings, run_collection
+from lflh_drake.hallucination.training import evaluate_hallucinator, load_hallucinator
+from lflh_drake.models import resolve_model
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=float, default=4.0)
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--models", nargs="+", default=["jackal-1.0", "jackal-2.0"])
+    args = parser.parse_args()
+    header = (
+        f"{'model':>11} {'plans':>6} {'recon':>7} {'no-obs':>7} {'ratio':>6} "
+        f"{'x-recon':>8} {'x-no-obs':>8} {'x-ratio':>7} {'valid':>6} {'eval s':>7}"
+    )
+    print(header)
+    for name in args.models:
+        hallucinator = load_hallucinator(resolve_model(name, "hallucinator"))
+        max_speed = float(hallucinator.provenance.get("max_speed", name.split("-")[-1]))
+        plans = run_collection(
+            CollectionSettings(max_speed=max_speed, minutes=args.minutes, seed=args.seed)
+        )
+        started = time.perf_counter()
+        m = evaluate_hallucinator(hallucinator, plans, seed=args.seed)
+        elapsed = time.perf_counter() - started
+        ratio = m["recon_rmse_m"] / m["no_obstacle_rmse_m"]
+        cross = m["recon_cross_track_rmse_m"] / m["no_obstacle_cross_track_rmse_m"]
+        print(
+            f"{name:>11} {m['n_plans']:>6d} {m['recon_rmse_m']:>7.3f} "
+            f"{m['no_obstacle_rmse_m']:>7.3f} {ratio:>6.2f} "
+            f"{m['recon_cross_track_rmse_m']:>8.3f} {m['no_obstacle_cross_track_rmse_m']:>8.3f} "
+            f"{cross:>7.2f} {m['valid_fraction']:>6.2f} {elapsed:>7.1f}"
+        )
+    print("targets: ratio <= 0.50, x-ratio <= 0.33 (aim 0.20), valid >= 0.90")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""Learning hallucination: g_psi, its losses, training and evaluation (LfLH Sec. III-B)."""

@@ -1,0 +1,505 @@
+"""Training and evaluation of the hallucination function g_psi (LfLH Eqn. 1).
+
+Each step samples one obstacle set per plan from g_psi, re-plans every plan among its
+obstacles with the differentiable Ego-Planner, and descends
+
+    recon(plan, re-plan) + lambda_prior * prior + lambda_collision * collision.
+
+Artefacts in the output folder:
+
+- ``checkpoint.pt``: everything needed to resume (model, optimiser, epoch, step inside the
+  epoch, shuffling order, random states), written atomically every ``checkpoint_every``
+  steps and at the end of every epoch;
+- ``log.csv``: one row per epoch and split with every loss term and the failed solves;
+- ``hallucinator.pt``: the trained g_psi with its configurations and provenance.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lflh_drake.datasets import PlanDataset, load_plans
+from lflh_drake.ego_planner import EgoPlanner, EgoPlannerConfig, ego_plan, plan_targets
+from lflh_drake.geometry import Obstacles2D, signed_distance_to_obstacles
+from lflh_drake.hallucination.losses import (
+    collision_loss,
+    cross_track_errors,
+    prior_loss,
+    reconstruction_errors,
+)
+from lflh_drake.hallucination.model import HallucinationConfig, HallucinationEncoder
+from lflh_drake.io import atomic_torch_save
+
+LOG_FIELDS = (
+    "epoch",
+    "split",
+    "loss",
+    "reconstruction",
+    "prior",
+    "collision",
+    "failed_solves",
+    "samples",
+)
+
+
+# Ego-Planner's collision term is a soft penalty: its plans sink into the clearance zone
+# until collision and smoothness forces balance, about 0.25-0.35 m short of a 0.5 m
+# clearance. For the re-plan among obstacles to reproduce p while every obstacle keeps
+# c = 0.5 m from p, the decoder plans with a wider safety distance. Measured on held-out
+# 2.0 m/s plans after 60 epochs (margin 0.15 m, ramp 25 unless noted):
+#
+#   decoder clearance   recon / no-obstacle   cross-track ratio   valid fraction
+#   0.5 (margin 0.1, ramp 10)     0.55               0.45               0.48
+#   0.75 (margin 0.1, ramp 10)    0.39               0.32               0.59
+#   1.0 (margin 0.1)              0.29               0.26               0.86
+#   1.0 (margin 0.2)              0.35               0.34               0.97
+#   1.2                           0.29               0.23               0.94
+#
+# The smoothness and feasibility weights stay Ego-Planner's, so the no-obstacle baseline
+# is the planner's own.
+HALLUCINATION_DECODER = EgoPlannerConfig(clearance=1.2)
+
+
+class CheckpointError(ValueError):
+    """A checkpoint or hallucinator file that does not fit the run or the code."""
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Optimisation settings of ``lflh hallucinate train``."""
+
+    epochs: int = 60
+    batch_size: int = 32
+    learning_rate: float = 1e-3
+    held_out_fraction: float = 0.1
+    seed: int = 0
+    max_plans: int | None = None  # use at most this many plans (before the split)
+    checkpoint_every: int = 25  # steps
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.checkpoint_every < 1:
+            raise ValueError("epochs, batch_size and checkpoint_every must be >= 1")
+        if not 0.0 < self.held_out_fraction < 1.0:
+            raise ValueError(f"held_out_fraction must be in (0, 1), got {self.held_out_fraction}")
+        if not self.learning_rate > 0.0:
+            raise ValueError("learning_rate must be > 0")
+
+
+@dataclass
+class PlanTensors:
+    """A plan batch with the decoder's boundary conditions, as float64 tensors."""
+
+    plans: torch.Tensor  # (B, N, 5)
+    start_state: torch.Tensor  # (B, 3, D)
+    goal: torch.Tensor  # (B, D)
+    target_positions: torch.Tensor  # (B, N, D)
+    target_velocities: torch.Tensor  # (B, N, D)
+
+    @classmethod
+    def from_plans(cls, plans: np.ndarray) -> PlanTensors:
+        problems = plan_targets(plans)
+        return cls(
+            plans=torch.as_tensor(plans, dtype=torch.float64),
+            start_state=torch.as_tensor(problems.start_state, dtype=torch.float64),
+            goal=torch.as_tensor(problems.goal, dtype=torch.float64),
+            target_positions=torch.as_tensor(problems.positions, dtype=torch.float64),
+            target_velocities=torch.as_tensor(problems.velocities, dtype=torch.float64),
+        )
+
+    def __len__(self) -> int:
+        return self.plans.shape[0]
+
+    def subset(self, index: np.ndarray | torch.Tensor) -> PlanTensors:
+        index = torch.as_tensor(index, dtype=torch.long)
+        return PlanTensors(*(getattr(self, f.name)[index] for f in dataclasses.fields(self)))
+
+
+@dataclass
+class LossTerms:
+    loss: torch.Tensor
+    reconstruction: torch.Tensor
+    prior: torch.Tensor
+    collision: torch.Tensor
+    failed_solves: int
+    samples: int
+
+
+def hallucination_losses(
+    encoder: HallucinationEncoder,
+    planner: EgoPlanner,
+    batch: PlanTensors,
+    generator: torch.Generator | None = None,
+    collision_scale: float = 1.0,
+) -> LossTerms:
+    """The loss of Eqn. (1) on one batch, one sampled obstacle set per plan.
+
+    ``collision_scale`` multiplies lambda_collision (the ramp over training).
+    """
+    config = encoder.config
+    distribution = encoder(batch.plans)
+    centers, semi_axes = distribution.sample(generator)
+    mask = torch.ones(centers.shape[:2], dtype=torch.float64)
+    positions, velocities, valid = ego_plan(
+        planner, batch.start_state, batch.goal, centers, semi_axes, mask
+    )
+    errors = reconstruction_errors(
+        positions,
+        velocities,
+        batch.target_positions,
+        batch.target_velocities,
+        config.velocity_weight,
+    )
+    valid = valid.bool()
+    reconstruction = errors[valid].mean() if valid.any() else errors.sum() * 0.0
+    plan_positions = batch.plans[:, :, : config.dim]
+    prior = prior_loss(distribution, centers, plan_positions, config).mean()
+    collision = collision_loss(
+        plan_positions,
+        centers,
+        semi_axes,
+        config.clearance + config.collision_margin,
+        config.pair_collision_weight,
+    ).mean()
+    loss = (
+        reconstruction
+        + config.lambda_prior * prior
+        + collision_scale * config.lambda_collision * collision
+    )
+    return LossTerms(
+        loss=loss,
+        reconstruction=reconstruction,
+        prior=prior,
+        collision=collision,
+        failed_solves=int((~valid).sum()),
+        samples=len(batch),
+    )
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _run_signature(
+    plans_digest: str,
+    model: HallucinationConfig,
+    decoder: EgoPlannerConfig,
+    training: TrainingConfig,
+) -> dict:
+    """What must match for a checkpoint to be resumed (epochs may grow)."""
+    training_values = asdict(training)
+    training_values.pop("epochs")
+    return {
+        "plans_sha256": plans_digest,
+        "model": model.to_dict(),
+        "decoder": asdict(decoder),
+        "training": training_values,
+    }
+
+
+def split_indices(count: int, held_out_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Deterministic (train, held-out) split; plans overlap in time, so the held-out set is
+    one contiguous block at the end of the run rather than a random sample."""
+    held_out = max(1, int(round(count * held_out_fraction)))
+    if held_out >= count:
+        raise ValueError(f"{count} plans are too few to hold out {held_out_fraction:.0%}")
+    return np.arange(count - held_out), np.arange(count - held_out, count)
+
+
+def _append_log(path: Path, rows: list[dict]) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=LOG_FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerows(rows)
+
+
+def _evaluate_split(
+    encoder: HallucinationEncoder,
+    planner: EgoPlanner,
+    data: PlanTensors,
+    batch_size: int,
+    seed: int,
+) -> dict:
+    generator = torch.Generator().manual_seed(seed)
+    totals = {"loss": 0.0, "reconstruction": 0.0, "prior": 0.0, "collision": 0.0}
+    failed = 0
+    with torch.no_grad():
+        for start in range(0, len(data), batch_size):
+            batch = data.subset(np.arange(start, min(start + batch_size, len(data))))
+            terms = hallucination_losses(encoder, planner, batch, generator)
+            for key in totals:
+                totals[key] += getattr(terms, key).item() * len(batch)
+            failed += terms.failed_solves
+    row = {key: value / len(data) for key, value in totals.items()}
+    row.update(failed_solves=failed, samples=len(data))
+    return row
+
+
+def train_hallucinator(
+    plans_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    model_config: HallucinationConfig | None = None,
+    decoder_config: EgoPlannerConfig | None = None,
+    training: TrainingConfig | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    """Train g_psi on a ``plans.npz``; returns the path of ``hallucinator.pt``.
+
+    With ``resume``, continues from ``out_dir/checkpoint.pt`` if it exists; a checkpoint of
+    another configuration or plans file is refused with a :class:`CheckpointError`.
+    """
+    model_config = model_config or HallucinationConfig()
+    decoder_config = decoder_config or HALLUCINATION_DECODER
+    training = training or TrainingConfig()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    checkpoint_path = out_dir / "checkpoint.pt"
+    log_path = out_dir / "log.csv"
+    dataset = load_plans(plans_path)
+    plans = dataset.plans
+    if training.max_plans is not None:
+        plans = plans[: training.max_plans]
+    if plans.shape[1] != model_config.plan_length:
+        raise CheckpointError(
+            f"{plans_path}: plans have {plans.shape[1]} points, the model expects "
+            f"{model_config.plan_length}"
+        )
+    signature = _run_signature(file_digest(plans_path), model_config, decoder_config, training)
+
+    torch.manual_seed(training.seed)
+    encoder = HallucinationEncoder(model_config).double()
+    optimizer = torch.optim.Adam(encoder.parameters(), lr=training.learning_rate)
+    generator = torch.Generator().manual_seed(training.seed)
+    shuffle_rng = np.random.default_rng(training.seed)
+    epoch, step_in_epoch, order = 0, 0, None
+    if resume and checkpoint_path.exists():
+        state = torch.load(checkpoint_path, weights_only=False)
+        if state["signature"] != signature:
+            differing = [k for k in signature if state["signature"].get(k) != signature[k]]
+            raise CheckpointError(
+                f"{checkpoint_path}: checkpoint comes from another configuration "
+                f"(differs in {differing}); use another --out or drop --resume"
+            )
+        encoder.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        generator.set_state(state["generator"])
+        shuffle_rng.bit_generator.state = state["shuffle_rng"]
+        epoch, step_in_epoch, order = state["epoch"], state["step_in_epoch"], state["order"]
+    elif log_path.exists():
+        log_path.unlink()  # a fresh run starts a fresh log
+
+    planner = EgoPlanner(decoder_config)
+    train_index, held_out_index = split_indices(len(plans), training.held_out_fraction)
+    all_data = PlanTensors.from_plans(plans)
+    train_data, held_out_data = all_data.subset(train_index), all_data.subset(held_out_index)
+    steps_per_epoch = int(np.ceil(len(train_data) / training.batch_size))
+
+    def save_checkpoint(next_epoch: int, next_step: int, next_order) -> None:
+        atomic_torch_save(
+            checkpoint_path,
+            {
+                "signature": signature,
+                "model": encoder.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "generator": generator.get_state(),
+                "shuffle_rng": shuffle_rng.bit_generator.state,
+                "epoch": next_epoch,
+                "step_in_epoch": next_step,
+                "order": next_order,
+            },
+        )
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=training.epochs * steps_per_epoch,
+            initial=epoch * steps_per_epoch + step_in_epoch,
+            desc="hallucinate train",
+            unit="step",
+        )
+    while epoch < training.epochs:
+        progress_fraction = epoch / max(training.epochs - 1, 1)
+        collision_scale = 1.0 + (model_config.collision_ramp - 1.0) * progress_fraction
+        if order is None:
+            order = shuffle_rng.permutation(len(train_data))
+        totals = {"loss": 0.0, "reconstruction": 0.0, "prior": 0.0, "collision": 0.0}
+        failed = samples = 0
+        for step in range(step_in_epoch, steps_per_epoch):
+            batch = train_data.subset(
+                order[step * training.batch_size : (step + 1) * training.batch_size]
+            )
+            terms = hallucination_losses(encoder, planner, batch, generator, collision_scale)
+            optimizer.zero_grad()
+            terms.loss.backward()
+            torch.nn.utils.clip_grad_norm_(encoder.parameters(), 10.0)
+            optimizer.step()
+            for key in totals:
+                totals[key] += getattr(terms, key).item() * terms.samples
+            failed += terms.failed_solves
+            samples += terms.samples
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(recon=f"{terms.reconstruction.item():.3f}", failed=failed)
+            if (step + 1) % training.checkpoint_every == 0 and step + 1 < steps_per_epoch:
+                save_checkpoint(epoch, step + 1, order)
+        train_row = {key: value / max(samples, 1) for key, value in totals.items()}
+        train_row.update(epoch=epoch, split="train", failed_solves=failed, samples=samples)
+        held_out_row = _evaluate_split(
+            encoder, planner, held_out_data, training.batch_size, training.seed + 1
+        )
+        held_out_row.update(epoch=epoch, split="held_out")
+        _append_log(log_path, [train_row, held_out_row])
+        epoch, step_in_epoch, order = epoch + 1, 0, None
+        save_checkpoint(epoch, 0, None)
+    if bar is not None:
+        bar.close()
+    out_path = out_dir / "hallucinator.pt"
+    save_hallucinator(
+        out_path,
+        encoder,
+        decoder_config,
+        provenance={
+            "plans": str(plans_path),
+            "plans_sha256": signature["plans_sha256"],
+            "max_speed": dataset.max_speed,
+            "plans_seed": dataset.seed,
+            "training": asdict(training),
+            "train_plans": len(train_data),
+            "held_out_plans": len(held_out_data),
+        },
+    )
+    return out_path
+
+
+def save_hallucinator(
+    path: str | os.PathLike,
+    encoder: HallucinationEncoder,
+    decoder_config: EgoPlannerConfig,
+    provenance: dict,
+) -> None:
+    atomic_torch_save(
+        Path(path),
+        {
+            "format": "lflh-hallucinator-v1",
+            "model_config": encoder.config.to_dict(),
+            "decoder_config": asdict(decoder_config),
+            "state_dict": {k: v.float() for k, v in encoder.state_dict().items()},
+            "provenance": provenance,
+        },
+    )
+
+
+@dataclass
+class Hallucinator:
+    """A trained g_psi with the decoder configuration it was trained with."""
+
+    encoder: HallucinationEncoder
+    decoder_config: EgoPlannerConfig
+    provenance: dict
+
+
+def load_hallucinator(path: str | os.PathLike) -> Hallucinator:
+    """Load a ``hallucinator.pt``; errors name the file and what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such hallucinator file")
+    try:
+        payload = torch.load(path, weights_only=False, map_location="cpu")
+    except Exception as error:  # torch raises many types for a foreign file
+        raise CheckpointError(f"{path}: not a torch file ({error})") from error
+    if not isinstance(payload, dict) or payload.get("format") != "lflh-hallucinator-v1":
+        raise CheckpointError(f"{path}: not an lflh hallucinator (expected format v1)")
+    model_config = HallucinationConfig.from_dict(payload["model_config"])
+    decoder_config = EgoPlannerConfig(**payload["decoder_config"])
+    encoder = HallucinationEncoder(model_config).double()
+    try:
+        encoder.load_state_dict({k: v.double() for k, v in payload["state_dict"].items()})
+    except RuntimeError as error:
+        raise CheckpointError(
+            f"{path}: weights do not fit the configuration stored with them ({error})"
+        ) from error
+    encoder.eval()
+    return Hallucinator(encoder, decoder_config, payload.get("provenance", {}))
+
+
+def evaluate_hallucinator(
+    hallucinator: Hallucinator,
+    dataset: PlanDataset,
+    max_plans: int | None = None,
+    seed: int = 0,
+    batch_size: int = 64,
+    progress: bool = False,
+) -> dict:
+    """The metrics of ``lflh hallucinate eval`` over the plans of ``dataset``.
+
+    One obstacle set is sampled per plan; the decoder re-plans among it and, for the
+    baseline, without obstacles.
+    """
+    plans = dataset.plans if max_plans is None else dataset.plans[:max_plans]
+    data = PlanTensors.from_plans(plans)
+    planner = EgoPlanner(hallucinator.decoder_config)
+    config = hallucinator.encoder.config
+    generator = torch.Generator().manual_seed(seed)
+    sums = {"recon": 0.0, "base": 0.0, "recon_cross": 0.0, "base_cross": 0.0}
+    valid_sets = points = solved = failed = 0
+    starts = range(0, len(data), batch_size)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc="hallucinate eval", unit="batch")
+    with torch.no_grad():
+        for start in starts:
+            batch = data.subset(np.arange(start, min(start + batch_size, len(data))))
+            centers, semi_axes = hallucinator.encoder(batch.plans).sample(generator)
+            ones = torch.ones(centers.shape[:2], dtype=torch.float64)
+            positions, _, valid = ego_plan(
+                planner, batch.start_state, batch.goal, centers, semi_axes, ones
+            )
+            base_positions, _, base_valid = ego_plan(
+                planner, batch.start_state, batch.goal, centers, semi_axes, ones * 0.0
+            )
+            both = (valid.bool() & base_valid.bool()).numpy()
+            failed += int((~both).sum())
+            yaw = batch.plans[:, :, 2]
+            target = batch.target_positions
+            for key, estimate in (("recon", positions), ("base", base_positions)):
+                error = (estimate - target).pow(2).sum(-1)[both]
+                sums[key] += float(error.sum())
+                cross = cross_track_errors(estimate, target, yaw)[both]
+                sums[f"{key}_cross"] += float(cross.pow(2).sum())
+            points += int(both.sum()) * target.shape[1]
+            solved += int(both.sum())
+            for plan, plan_centers, plan_axes in zip(
+                batch.plans.numpy(), centers.numpy(), semi_axes.numpy(), strict=True
+            ):
+                obstacles = Obstacles2D.ellipses(plan_centers[:, :2], plan_axes[:, :2])
+                clearance = signed_distance_to_obstacles(plan[:, :2], obstacles).min()
+                valid_sets += bool(clearance >= config.clearance)
+    if points == 0:
+        raise RuntimeError("every decoder solve failed; no metrics can be computed")
+    return {
+        "recon_rmse_m": float(np.sqrt(sums["recon"] / points)),
+        "no_obstacle_rmse_m": float(np.sqrt(sums["base"] / points)),
+        "recon_cross_track_rmse_m": float(np.sqrt(sums["recon_cross"] / points)),
+        "no_obstacle_cross_track_rmse_m": float(np.sqrt(sums["base_cross"] / points)),
+        "valid_fraction": valid_sets / len(data),
+        "n_plans": len(data),
+        "n_solved": solved,
+        "failed_solves": failed,
+    }

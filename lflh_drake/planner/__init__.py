@@ -1,0 +1,1 @@
+"""The learned local planner f_theta: network, behaviour cloning, safety check."""

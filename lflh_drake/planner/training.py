@@ -1,0 +1,174 @@
+"""Behaviour cloning of f_theta on a synthesized training set (LfLH Alg. 1, line 13).
+
+MSE between f_theta's action and the plan's first action, with mirror augmentation (every
+batch also holds its left-right mirror image) and Gaussian range noise. The held-out set
+is the last ``held_out_fraction`` of the plans (plans overlap in time, so samples of one
+plan never sit on both sides). ``PLANNER.pt.ckpt`` holds what ``--resume`` needs and
+``PLANNER.csv`` the loss of every epoch.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lflh_drake.io import atomic_torch_save
+from lflh_drake.planner.model import (
+    PlannerConfig,
+    PlannerNetwork,
+    mirror,
+    planner_inputs,
+    save_planner,
+)
+
+TRAINING_SET_KEYS = ("scans", "local_goals", "velocities", "actions", "plan_index")
+
+
+class TrainingSetError(ValueError):
+    """A training set that does not follow the schema of ``lflh synthesize``."""
+
+
+@dataclass(frozen=True)
+class PlannerTrainingConfig:
+    epochs: int = 30
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    held_out_fraction: float = 0.1
+    range_noise_std: float = 0.03  # m
+    seed: int = 0
+
+
+def load_training_set(data_dir: str | os.PathLike) -> dict[str, np.ndarray]:
+    path = Path(data_dir) / "training_set.npz"
+    if not path.is_file():
+        raise TrainingSetError(f"{path}: no training set (run lflh synthesize first)")
+    with np.load(path, allow_pickle=False) as archive:
+        missing = [k for k in TRAINING_SET_KEYS if k not in archive.files]
+        if missing:
+            raise TrainingSetError(f"{path}: missing key(s) {missing}")
+        data = {k: np.asarray(archive[k]) for k in (*TRAINING_SET_KEYS, "range_max")}
+    count = data["scans"].shape[0]
+    expected = {"scans": (count, 720), "local_goals": (count, 2), "velocities": (count, 2)}
+    expected |= {"actions": (count, 2), "plan_index": (count,)}
+    for key, shape in expected.items():
+        if data[key].shape != shape:
+            raise TrainingSetError(
+                f"{path}: key {key!r} has shape {data[key].shape}, expected {shape}"
+            )
+    return data
+
+
+def _loss(network, batch, config: PlannerConfig, noise_std: float, generator) -> torch.Tensor:
+    scans, goals, velocities, actions = batch
+    if noise_std > 0.0:
+        scans = scans + noise_std * torch.randn(scans.shape, generator=generator)
+    original = (scans, goals, velocities, actions)
+    scans, goals, velocities, actions = (
+        torch.cat([a, b]) for a, b in zip(original, mirror(*original), strict=True)
+    )
+    predicted = network(planner_inputs(scans, goals, velocities, config))
+    limits = network.limits
+    return (((predicted - actions) / limits) ** 2).mean()
+
+
+def train_planner(
+    data_dir: str | os.PathLike,
+    out_path: str | os.PathLike,
+    training: PlannerTrainingConfig | None = None,
+    planner_config: PlannerConfig | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> Path:
+    training = training or PlannerTrainingConfig()
+    data = load_training_set(data_dir)
+    planner_config = planner_config or PlannerConfig(range_max=float(data["range_max"]))
+    out_path = Path(out_path)
+    checkpoint_path = out_path.with_name(out_path.name + ".ckpt")
+    log_path = out_path.with_suffix(".csv")
+
+    plans = np.unique(data["plan_index"])
+    held_out_plans = plans[int(len(plans) * (1.0 - training.held_out_fraction)) :]
+    held_out = np.isin(data["plan_index"], held_out_plans)
+    tensors = [torch.as_tensor(data[k], dtype=torch.float32) for k in TRAINING_SET_KEYS[:4]]
+    train = [t[torch.as_tensor(~held_out)] for t in tensors]
+    test = [t[torch.as_tensor(held_out)] for t in tensors]
+
+    torch.manual_seed(training.seed)
+    network = PlannerNetwork(planner_config)
+    optimizer = torch.optim.Adam(network.parameters(), lr=training.learning_rate)
+    generator = torch.Generator().manual_seed(training.seed)
+    signature = {"training": asdict(training), "config": planner_config.to_dict()}
+    signature["training"].pop("epochs")
+    epoch = 0
+    if resume and checkpoint_path.exists():
+        state = torch.load(checkpoint_path, weights_only=False)
+        if state["signature"] != signature:
+            raise TrainingSetError(
+                f"{checkpoint_path}: checkpoint comes from another configuration"
+            )
+        network.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        generator.set_state(state["generator"])
+        epoch = state["epoch"]
+    elif log_path.exists():
+        log_path.unlink()
+
+    count = train[0].shape[0]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=training.epochs, initial=epoch, desc="planner train", unit="epoch")
+    while epoch < training.epochs:
+        network.train()
+        order = torch.randperm(count, generator=generator)
+        total = 0.0
+        for start in range(0, count, training.batch_size):
+            index = order[start : start + training.batch_size]
+            loss = _loss(
+                network,
+                [t[index] for t in train],
+                planner_config,
+                training.range_noise_std,
+                generator,
+            )
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += loss.item() * len(index)
+        network.eval()
+        with torch.no_grad():
+            held_out_loss = _loss(network, test, planner_config, 0.0, generator).item()
+        new = not log_path.exists()
+        with open(log_path, "a", newline="") as handle:
+            writer = csv.writer(handle)
+            if new:
+                writer.writerow(["epoch", "train_loss", "held_out_loss"])
+            writer.writerow([epoch, total / count, held_out_loss])
+        epoch += 1
+        atomic_torch_save(
+            checkpoint_path,
+            {
+                "signature": signature,
+                "model": network.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "generator": generator.get_state(),
+                "epoch": epoch,
+            },
+        )
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(held_out=f"{held_out_loss:.4f}")
+    if bar is not None:
+        bar.close()
+    save_planner(
+        out_path,
+        network,
+        {"data": str(data_dir), "training": asdict(training), "samples": int(count)},
+    )
+    return out_path

@@ -1,0 +1,144 @@
+"""f_theta, its safety check and the LfLHPlanner system."""
+
+import numpy as np
+import pytest
+import torch
+
+from lflh_drake.planner.model import (
+    PlannerConfig,
+    PlannerFileError,
+    PlannerNetwork,
+    load_planner,
+    mirror,
+    planner_inputs,
+    save_planner,
+)
+from lflh_drake.planner.safety import (
+    SafetyConfig,
+    command_is_safe,
+    footprint_hits,
+    safe_command,
+    scan_points_body,
+)
+from lflh_drake.robots import JACKAL
+from lflh_drake.systems.lflh_planner import LfLHPlanner, local_goal_on_path
+
+
+def _wall_scan(distance):
+    """A scan of a wall across the robot's path, ``distance`` m ahead of the sensor."""
+    angles = JACKAL.lidar.beam_angles
+    with np.errstate(divide="ignore"):
+        ranges = distance / np.cos(angles)
+    return np.where((np.cos(angles) > 0.05) & (ranges < 30.0), ranges, 30.0)
+
+
+def test_inputs_normalise_and_treat_inf_as_max_range():
+    config = PlannerConfig()
+    scan = np.full(720, np.inf)
+    scan[0], scan[1] = 1.25, np.nan
+    inputs = planner_inputs(scan[None], [[3.0, 4.0]], [[1.0, -2.0]], config)
+    assert inputs.shape == (1, 724)
+    np.testing.assert_allclose(inputs[0, 0].item(), 0.5)
+    np.testing.assert_allclose(inputs[0, 1:720].numpy(), 1.0)
+    np.testing.assert_allclose(inputs[0, 720:].numpy(), [0.6, 0.8, 0.5, -0.5], rtol=1e-6)
+
+
+def test_mirror_flips_scan_goal_and_omega():
+    scans = torch.arange(720.0)[None]
+    out = mirror(
+        scans, torch.tensor([[1.0, 2.0]]), torch.tensor([[0.5, 1.0]]), torch.tensor([[0.4, -0.3]])
+    )
+    assert out[0][0, 0].item() == 719.0
+    np.testing.assert_allclose(out[1].numpy(), [[1.0, -2.0]])
+    np.testing.assert_allclose(out[2].numpy(), [[0.5, -1.0]])
+    np.testing.assert_allclose(out[3].numpy(), [[0.4, 0.3]])
+
+
+def test_network_output_is_bounded_and_files_round_trip(tmp_path):
+    network = PlannerNetwork()
+    actions = network(torch.randn(64, 724) * 100)
+    assert torch.all(actions.abs() <= network.limits + 1e-6)
+    save_planner(tmp_path / "p.pt", network, {"note": 1})
+    loaded, provenance = load_planner(tmp_path / "p.pt")
+    assert provenance == {"note": 1}
+    x = torch.randn(3, 724)
+    torch.testing.assert_close(loaded(x), network(x))
+
+
+def test_wrong_architecture_is_a_clear_error(tmp_path):
+    save_planner(tmp_path / "p.pt", PlannerNetwork(PlannerConfig(hidden=(64, 64))), {})
+    payload = torch.load(tmp_path / "p.pt", weights_only=False)
+    payload["config"]["hidden"] = [256, 256]
+    torch.save(payload, tmp_path / "bad.pt")
+    with pytest.raises(PlannerFileError, match="architecture"):
+        load_planner(tmp_path / "bad.pt")
+    torch.save({"format": "lflh-hallucinator-v1"}, tmp_path / "h.pt")
+    with pytest.raises(PlannerFileError, match="not an lflh planner"):
+        load_planner(tmp_path / "h.pt")
+
+
+def test_scan_points_in_body_frame():
+    scan = np.full(720, 30.0)
+    scan[359] = 1.0  # the beam just right of straight ahead
+    points = scan_points_body(scan)
+    assert points.shape == (1, 2)
+    angle = JACKAL.lidar.beam_angles[359]
+    np.testing.assert_allclose(points[0], [0.055 + np.cos(angle), np.sin(angle)])
+
+
+def test_footprint_hits_by_hand():
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, np.pi / 2]])
+    point = np.array([[0.27, 0.0]])  # just beyond the 0.254 m half length
+    np.testing.assert_array_equal(footprint_hits(point, poses, JACKAL, 0.0), [False, False])
+    np.testing.assert_array_equal(footprint_hits(point, poses, JACKAL, 0.05), [True, False])
+
+
+def test_safety_check_stops_a_command_that_would_collide():
+    scan = _wall_scan(0.6)  # wall 0.655 m ahead of the centre: 0.4 m beyond the bumper
+    points = scan_points_body(scan)
+    assert not command_is_safe(np.array([2.0, 0.0]), np.array([2.0, 0.0]), points)
+    assert command_is_safe(np.array([0.0, 0.0]), np.array([0.0, 0.0]), points)
+    command, reason = safe_command(
+        np.array([2.0, 0.0]), np.array([0.0, 0.0]), scan, np.array([2.0, 0.5])
+    )
+    assert reason == "turn" and command[0] == 0.0 and command[1] > 0.0
+    # Boxed in tightly: turning sweeps the corners into the wall, so it backs up.
+    tight = np.minimum(_wall_scan(0.25), np.full(720, 30.0))
+    command, reason = safe_command(
+        np.array([1.0, 0.0]), np.zeros(2), tight, np.array([2.0, 0.0]), SafetyConfig()
+    )
+    assert reason in ("backup", "stop") and command[0] <= 0.0
+
+
+def test_local_goal_on_path_in_body_frame():
+    path = np.stack([np.zeros(31), np.linspace(0.0, 3.0, 31)], axis=1)  # along +y
+    goal = local_goal_on_path(path, np.array([0.0, 0.5, np.pi / 2]), 1.5)
+    np.testing.assert_allclose(goal, [1.6, 0.0], atol=1e-9)  # first point beyond 1.5 m
+
+
+def test_system_ports_and_a_safe_forward_command():
+    network = PlannerNetwork()
+    torch.nn.init.zeros_(network.layers[-1].weight)
+    with torch.no_grad():
+        network.layers[-1].bias.copy_(torch.tensor([0.5, 0.0]))  # tanh(0.5) * limits
+    dut = LfLHPlanner(network)
+    assert dut.GetInputPort("scan").size() == 720
+    assert dut.GetInputPort("state").size() == 5
+    assert dut.GetOutputPort("command").size() == 2
+    context = dut.CreateDefaultContext()
+    dut.GetInputPort("scan").FixValue(context, np.full(720, 30.0))
+    dut.GetInputPort("state").FixValue(context, np.zeros(5))
+    path = np.stack([np.linspace(0, 5, 51), np.zeros(51)], axis=1)
+    dut.GetInputPort("global_path").FixValue(context, path)
+    updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    np.testing.assert_allclose(updated[:2], np.tanh([0.5, 0.0]) * [2.0, 4.0], rtol=1e-5)
+    # A wall ahead: the safety check overrides f_theta.
+    dut.GetInputPort("scan").FixValue(context, _wall_scan(0.5))
+    dut.GetInputPort("state").FixValue(context, np.array([0, 0, 0, 0.9, 0.0]))
+    updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    assert updated[0] <= 0.0
+    # The goal behind the robot: turn in place toward it.
+    dut.GetInputPort("scan").FixValue(context, np.full(720, 30.0))
+    dut.GetInputPort("global_path").FixValue(context, -path + [0.0, 0.1])
+    updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    assert updated[0] == 0.0 and updated[1] > 0.0 and updated[2] == 1.0
