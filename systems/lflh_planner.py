@@ -61,6 +61,8 @@ class LfLHPlanner(LeafSystem):
         period: float | None = None,
     ) -> None:
         super().__init__()
+        # A batch-1 query of the MLP is ~50x faster on one thread than on two.
+        torch.set_num_threads(1)
         self._network = network.eval()
         self._robot = robot
         self._safety = safety

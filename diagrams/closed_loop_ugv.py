@@ -1,0 +1,498 @@
+"""Closed-loop navigation of the Jackal in a BARN world (LfLH Sec. IV-A, BARN Challenge).
+
+The diagram::
+
+    RandomSource(gaussian) -> noise ----------------\\
+    JackalPlant --pose--> Lidar2D(world cylinders) --scan--> GlobalPlanner --global_path--\\
+         ^    \\--state-----------------------------------/---> local planner <-----------/
+         |                                                            | command
+         \\------------------ [ZeroOrderHold at 25 Hz] <---------------/
+                         (only if the planner's command is direct feedthrough)
+
+    + VectorLogSinks of the state (50 Hz) and the command (25 Hz), optional Meshcat.
+
+Any local planner with the contract below fits: input ports ``scan`` (720 ranges, m),
+``state`` (x, y, yaw, v, omega), ``global_path`` (abstract (N, 2) ndarray, world frame),
+output port ``command`` (v, omega). A planner whose command depends directly on its inputs
+is sampled by a zero-order hold at the robot's control rate, so the LiDAR and the planner
+run once per control period, not at every integrator stage; a discrete planner (command
+from its state) is wired directly. A local planner with an optional ``costmap`` input (DWA)
+gets the global planner's ``costmap`` output.
+
+:func:`run_episode` simulates one run under a protocol, with an
+:class:`~lflh_drake.navigation_monitors.EpisodeMonitor` given to ``Simulator.set_monitor``
+that stops on collision, goal or timeout. Protocols (field notes, Sec. 2):
+
+- ``"challenge"``: start (-2.25, 3.0, pi/2), goal (-2.25, 13.0), success within the world
+  set's goal tolerance (1.0 m for BARN), 100 s limit, score
+  ``OT / clip(T, 2 OT, 8 OT)``.
+- ``"paper"``: start 1 m before the reference path's first cell, goal 0.3 m past its last
+  (``World.paper_start_goal``), the same tolerance, 50 s limit.
+
+In both, the traversal clock starts when the robot has moved 0.1 m from its start, and
+the time limit counts from there (a robot that does not move within the limit times out).
+Any contact of the footprint box with a cylinder is a collision.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pydrake.common import RandomDistribution, RandomGenerator
+from pydrake.geometry import Cylinder, Meshcat, Rgba
+from pydrake.math import RigidTransform
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, System
+from pydrake.systems.primitives import LogVectorOutput, RandomSource, VectorLogSink, ZeroOrderHold
+
+from lflh_drake.geometry import Obstacles2D
+from lflh_drake.metrics import barn_score, path_length
+from lflh_drake.navigation_monitors import EpisodeMonitor, EpisodeOutcome
+from lflh_drake.robots import JACKAL, JackalConfig
+from lflh_drake.systems.jackal_meshcat_visualizer import JackalMeshcatVisualizer
+from lflh_drake.systems.jackal_plant import JackalPlant
+from lflh_drake.systems.lidar import Lidar2D
+from lflh_drake.worlds.barn import StartGoal, World, WorldSet
+
+PROTOCOLS = ("challenge", "paper")
+PROTOCOL_TIME_LIMITS = {"challenge": 100.0, "paper": 50.0}  # s
+PLANNER_KINDS = ("dwa", "lflh")
+DEFAULT_LFLH_WEIGHTS = "jackal-2.0"
+LIDAR_NOISE_STD = 0.001  # m, Hokuyo UST-10 spec; makes trials of one world differ
+STATE_LOG_PERIOD = 0.02  # s (50 Hz)
+REPLAY_PUBLISH_PERIOD = 0.04  # s
+
+LocalPlannerFactory = Callable[[], System]
+GlobalPlannerFactory = Callable[[np.ndarray], System]
+
+
+# --------------------------------------------------------------------------- planners
+
+
+def make_local_planner(
+    kind: str,
+    weights: str | None = None,
+    dwa_config: str = "fast",
+    robot: JackalConfig = JACKAL,
+) -> System:
+    """A local planner system by kind: ``"dwa"`` (preset ``dwa_config``) or ``"lflh"``.
+
+    ``weights`` names a shipped LfLH planner (``jackal-0.4``, ``jackal-1.0``,
+    ``jackal-2.0``, the default) or a file. Imports are lazy, so a worker pays only for
+    the planner it runs.
+    """
+    if kind == "dwa":
+        from lflh_drake.navigation.dwa import DWA_PRESETS
+        from lflh_drake.systems.dwa_planner import DwaPlanner
+
+        if dwa_config not in DWA_PRESETS:
+            raise ValueError(
+                f"unknown DWA config {dwa_config!r}; expected one of {sorted(DWA_PRESETS)}"
+            )
+        return DwaPlanner(DWA_PRESETS[dwa_config], robot)
+    if kind == "lflh":
+        from lflh_drake.systems.lflh_planner import LfLHPlanner
+
+        return LfLHPlanner.from_weights(weights or DEFAULT_LFLH_WEIGHTS, robot=robot)
+    raise ValueError(f"unknown planner kind {kind!r}; expected one of {list(PLANNER_KINDS)}")
+
+
+def make_global_planner(goal_xy: np.ndarray, robot: JackalConfig = JACKAL) -> System:
+    """The default global planner (costmap from scans + A* to ``goal_xy``)."""
+    from lflh_drake.systems.global_planner import GlobalPlanner
+
+    return GlobalPlanner(np.asarray(goal_xy, dtype=float), lidar=robot.lidar)
+
+
+def has_direct_command_feedthrough(planner: System) -> bool:
+    """Whether ``planner``'s ``command`` depends directly on its ``scan`` or ``state``."""
+    command = planner.GetOutputPort("command").get_index()
+    return any(
+        planner.HasDirectFeedthrough(planner.GetInputPort(name).get_index(), command)
+        for name in ("scan", "state")
+    )
+
+
+# --------------------------------------------------------------------------- diagram
+
+
+PAPER_GOAL_TOLERANCE = 0.5  # m
+
+
+@dataclass
+class ClosedLoopHandles:
+    """The systems and loggers of a built closed-loop diagram."""
+
+    plant: JackalPlant
+    lidar: Lidar2D
+    global_planner: System
+    local_planner: System
+    command_hold: ZeroOrderHold | None  # None when the planner is discrete itself
+    state_log: VectorLogSink
+    command_log: VectorLogSink
+    start_pose: np.ndarray  # (3,) X_WB at t = 0
+    goal_xy: np.ndarray  # (2,)
+    lidar_noise: RandomSource | None = None
+    visualizer: JackalMeshcatVisualizer | None = None
+
+    def initialize_context(self, diagram: Diagram, context: Context, seed: int = 0) -> None:
+        """Seed the random sources and place the robot at rest at ``start_pose``."""
+        diagram.SetRandomContext(context, RandomGenerator(int(seed) % 2**32))
+        self.plant.set_initial_state(
+            self.plant.GetMyMutableContextFromRoot(context),
+            np.concatenate([self.start_pose, [0.0, 0.0]]),
+        )
+
+
+def world_obstacles(world: World) -> Obstacles2D:
+    """The world's cylinders (start box included) as discs."""
+    return Obstacles2D.discs(np.asarray(world.cylinders_xy), world.cylinder_radius)
+
+
+def build_closed_loop(
+    world: World,
+    start_pose: np.ndarray,
+    goal_xy: np.ndarray,
+    local_planner: System,
+    *,
+    global_planner: System | None = None,
+    robot: JackalConfig = JACKAL,
+    lidar_noise_std: float = 0.0,
+    meshcat: Meshcat | None = None,
+    goal_tolerance: float | None = None,
+) -> tuple[Diagram, ClosedLoopHandles]:
+    """Wire the Jackal, its LiDAR in ``world``, a global and a local planner.
+
+    Args:
+        world: the obstacles (cylinders) the LiDAR sees and Meshcat draws.
+        start_pose: X_WB (x, y, yaw) at t = 0 (set by ``handles.initialize_context``).
+        goal_xy: the goal (m), given to the default global planner.
+        local_planner: any system with the port contract of this module; added as is.
+        global_planner: a system with inputs ``scan``, ``state`` and output
+            ``global_path``; default :func:`make_global_planner` (``goal_xy``).
+        robot: limits, footprint and LiDAR.
+        lidar_noise_std: Gaussian range noise (m); 0 gives exact scans.
+        meshcat: if given, draws the robot, cylinders and goal (radius ``goal_tolerance``).
+
+    The diagram exports ``state``, ``scan`` and ``command``.
+    """
+    start_pose = np.asarray(start_pose, dtype=float).reshape(3)
+    goal_xy = np.asarray(goal_xy, dtype=float).reshape(2)
+    lidar_config = dataclasses.replace(robot.lidar, noise_std=float(lidar_noise_std))
+    control_period = 1.0 / robot.control_rate_hz
+    builder = DiagramBuilder()
+    plant = builder.AddNamedSystem("jackal", JackalPlant(robot))
+    lidar = builder.AddNamedSystem("lidar", Lidar2D(lidar_config, world_obstacles(world)))
+    if global_planner is None:
+        global_planner = make_global_planner(goal_xy, robot)
+    builder.AddNamedSystem("global_planner", global_planner)
+    builder.AddNamedSystem("local_planner", local_planner)
+
+    builder.Connect(plant.GetOutputPort("pose"), lidar.GetInputPort("pose"))
+    noise = None
+    if lidar_noise_std > 0.0:
+        noise = builder.AddNamedSystem(
+            "lidar_noise",
+            RandomSource(
+                RandomDistribution.kGaussian, lidar_config.num_beams, 1.0 / lidar_config.rate_hz
+            ),
+        )
+        builder.Connect(noise.get_output_port(0), lidar.GetInputPort("noise"))
+    for planner in (global_planner, local_planner):
+        builder.Connect(lidar.GetOutputPort("scan"), planner.GetInputPort("scan"))
+        builder.Connect(plant.GetOutputPort("state"), planner.GetInputPort("state"))
+    builder.Connect(
+        global_planner.GetOutputPort("global_path"), local_planner.GetInputPort("global_path")
+    )
+    if local_planner.HasInputPort("costmap") and global_planner.HasOutputPort("costmap"):
+        builder.Connect(
+            global_planner.GetOutputPort("costmap"), local_planner.GetInputPort("costmap")
+        )
+    command = local_planner.GetOutputPort("command")
+    hold = None
+    if has_direct_command_feedthrough(local_planner):
+        hold = builder.AddNamedSystem("command_hold", ZeroOrderHold(control_period, 2))
+        builder.Connect(command, hold.get_input_port())
+        command = hold.get_output_port()
+    builder.Connect(command, plant.GetInputPort("command"))
+    state_log = LogVectorOutput(plant.GetOutputPort("state"), builder, STATE_LOG_PERIOD)
+    command_log = LogVectorOutput(command, builder, control_period)
+    builder.ExportOutput(plant.GetOutputPort("state"), "state")
+    builder.ExportOutput(lidar.GetOutputPort("scan"), "scan")
+    builder.ExportOutput(command, "command")
+
+    visualizer = None
+    if meshcat is not None:
+        visualizer = builder.AddNamedSystem(
+            "visualizer",
+            JackalMeshcatVisualizer(
+                meshcat,
+                REPLAY_PUBLISH_PERIOD,
+                robot,
+                cylinders_xy=np.asarray(world.cylinders_xy),
+                cylinder_radius=world.cylinder_radius,
+            ),
+        )
+        builder.Connect(plant.GetOutputPort("pose"), visualizer.GetInputPort("pose"))
+        radius = goal_tolerance if goal_tolerance is not None else world.goal_tolerance
+        meshcat.SetObject("/lflh/goal", Cylinder(radius, 0.01), Rgba(0.1, 0.8, 0.2, 0.35))
+        meshcat.SetTransform("/lflh/goal", RigidTransform([goal_xy[0], goal_xy[1], 0.005]))
+    handles = ClosedLoopHandles(
+        plant=plant,
+        lidar=lidar,
+        global_planner=global_planner,
+        local_planner=local_planner,
+        command_hold=hold,
+        state_log=state_log,
+        command_log=command_log,
+        start_pose=start_pose,
+        goal_xy=goal_xy,
+        lidar_noise=noise,
+        visualizer=visualizer,
+    )
+    return builder.Build(), handles
+
+
+# --------------------------------------------------------------------------- episodes
+
+
+def episode_seed(world_index: int, trial: int) -> int:
+    """The default seed of a run: fixed by (world, trial), whatever runs before it."""
+    return int(np.random.SeedSequence([int(world_index), int(trial)]).generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class EpisodeSettings:
+    """Everything that determines one closed-loop run."""
+
+    world_index: int = 0
+    trial: int = 0
+    protocol: str = "challenge"  # "challenge" | "paper"
+    time_limit: float | None = None  # s; None: 100 (challenge) or 50 (paper)
+    goal_tolerance: float | None = None  # m; None: the world set's (1.0 m for BARN)
+    planner: str = "dwa"  # "dwa" | "lflh"
+    weights: str | None = None  # LfLH planner: shipped name or file (default jackal-2.0)
+    dwa_config: str = "fast"  # DWA preset
+    lidar_noise_std: float = LIDAR_NOISE_STD  # m
+    seed: int | None = None  # None: episode_seed(world_index, trial)
+    max_step: float = STATE_LOG_PERIOD  # s, longest integrator step
+    robot: JackalConfig = field(default_factory=JackalConfig)
+
+    def __post_init__(self) -> None:
+        if self.protocol not in PROTOCOLS:
+            raise ValueError(f"protocol must be one of {list(PROTOCOLS)}, got {self.protocol!r}")
+        if self.time_limit is not None and not self.time_limit > 0.0:
+            raise ValueError(f"time_limit must be > 0, got {self.time_limit}")
+        if self.goal_tolerance is not None and not self.goal_tolerance > 0.0:
+            raise ValueError(f"goal_tolerance must be > 0, got {self.goal_tolerance}")
+        if self.trial < 0:
+            raise ValueError(f"trial must be >= 0, got {self.trial}")
+        if not self.max_step > 0.0:
+            raise ValueError(f"max_step must be > 0, got {self.max_step}")
+
+    @property
+    def effective_time_limit(self) -> float:
+        if self.time_limit is not None:
+            return float(self.time_limit)
+        return PROTOCOL_TIME_LIMITS[self.protocol]
+
+    @property
+    def effective_seed(self) -> int:
+        return episode_seed(self.world_index, self.trial) if self.seed is None else self.seed
+
+    def task(self, world: World) -> StartGoal:
+        """Start pose and goal of this protocol in ``world``."""
+        if self.protocol == "challenge":
+            return world.challenge_start_goal()
+        return world.paper_start_goal()
+
+    def tolerance(self, world: World) -> float:
+        """The challenge uses the world set's 1.0 m; the paper's goal lies only 0.3 m past
+        the last path cell, so a 1.0 m radius would end runs before the field's last rows
+        of cylinders: the paper protocol uses ``PAPER_GOAL_TOLERANCE``."""
+        if self.goal_tolerance is not None:
+            return float(self.goal_tolerance)
+        if self.protocol == "paper":
+            return PAPER_GOAL_TOLERANCE
+        return float(world.goal_tolerance)
+
+    def to_dict(self) -> dict:
+        data = dataclasses.asdict(self)
+        data["robot"] = dataclasses.asdict(self.robot)
+        data["effective_time_limit"] = self.effective_time_limit
+        data["effective_seed"] = self.effective_seed
+        return data
+
+
+@dataclass
+class EpisodeResult:
+    """The outcome of one run. Times in s (simulated unless named wall)."""
+
+    world: int
+    trial: int
+    protocol: str
+    success: bool
+    collision: bool
+    timeout: bool
+    time_s: float  # traversal time: end - clock start (NaN if the robot never moved)
+    score: float  # BARN Challenge score (0 unless success)
+    optimal_time: float  # OT of the world
+    path_length_m: float
+    sim_time_s: float  # simulated time at the end (clock start included)
+    wall_s: float  # wall-clock time of the whole run (build + simulate)
+    planning_steps: int  # control periods simulated (local-planner commands applied)
+    clock_start_s: float  # when the robot had moved 0.1 m
+    goal_distance_m: float  # body origin to goal at the end
+    min_clearance_m: float  # smallest footprint-cylinder distance during the run
+    reason: str  # "goal", "collision" or "timeout"
+    seed: int
+    states: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 6)))
+    # (T, 6): t, x, y, yaw, v, omega at 50 Hz plus the final state
+
+    def to_row(self) -> dict:
+        """The run as a ``results.csv`` row (no trajectory)."""
+        row = dataclasses.asdict(self)
+        del row["states"]
+        return row
+
+
+def _get_replay_meshcat() -> Meshcat:
+    """One Meshcat per process, reused between runs (each holds a port)."""
+    global _REPLAY_MESHCAT
+    if _REPLAY_MESHCAT is None:
+        _REPLAY_MESHCAT = Meshcat()
+    return _REPLAY_MESHCAT
+
+
+_REPLAY_MESHCAT: Meshcat | None = None
+
+
+def run_episode(
+    settings: EpisodeSettings,
+    world_set: WorldSet,
+    record_html: str | Path | None = None,
+    *,
+    planner_factory: LocalPlannerFactory | None = None,
+    global_planner_factory: GlobalPlannerFactory | None = None,
+) -> EpisodeResult:
+    """Simulate one run of ``settings`` in ``world_set[settings.world_index]``.
+
+    Args:
+        record_html: if given, a self-contained Meshcat replay is written there.
+        planner_factory: builds the local planner (default: ``make_local_planner`` with
+            the settings' kind, weights and DWA preset).
+        global_planner_factory: builds the global planner from the goal (default
+            :func:`make_global_planner`).
+    """
+    started = time.perf_counter()
+    world = world_set[settings.world_index]
+    start_pose, goal_xy = settings.task(world)
+    tolerance = settings.tolerance(world)
+    robot = settings.robot
+    if planner_factory is None:
+        local_planner = make_local_planner(
+            settings.planner, settings.weights, settings.dwa_config, robot
+        )
+    else:
+        local_planner = planner_factory()
+    global_planner = (
+        make_global_planner(goal_xy, robot)
+        if global_planner_factory is None
+        else global_planner_factory(goal_xy)
+    )
+    meshcat = None
+    if record_html is not None:
+        meshcat = _get_replay_meshcat()
+        meshcat.Delete()
+        meshcat.DeleteRecording()
+    diagram, handles = build_closed_loop(
+        world,
+        start_pose,
+        goal_xy,
+        local_planner,
+        global_planner=global_planner,
+        robot=robot,
+        lidar_noise_std=settings.lidar_noise_std,
+        meshcat=meshcat,
+        goal_tolerance=tolerance,
+    )
+    monitor = EpisodeMonitor(
+        handles.plant,
+        robot.footprint,
+        world.cylinders_xy,
+        world.cylinder_radius,
+        goal_xy,
+        tolerance,
+        settings.effective_time_limit,
+    )
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    handles.initialize_context(diagram, context, settings.effective_seed)
+    simulator.get_mutable_integrator().set_maximum_step_size(settings.max_step)
+    simulator.set_monitor(monitor)
+    simulator.Initialize()
+    if meshcat is not None:
+        meshcat.StartRecording(1.0 / REPLAY_PUBLISH_PERIOD, False)
+    if monitor.outcome.reason is None:  # not already in collision at t = 0
+        # The monitor ends every run: a robot starting at t_c times out at t_c + limit,
+        # and t_c <= limit. The bound only guards against a monitor that never fires.
+        simulator.AdvanceTo(2.0 * settings.effective_time_limit + 1.0)
+    outcome = monitor.outcome
+    states = _trajectory(handles, context)
+    if meshcat is not None:
+        meshcat.StopRecording()
+        trail = np.vstack([states[:, 1:3].T, np.full(len(states), 0.02)])
+        meshcat.SetLine("/lflh/path", trail, 2.0, Rgba(0.1, 0.4, 0.9, 1.0))
+        meshcat.PublishRecording()
+        from lflh_drake.io import atomic_write_text
+
+        atomic_write_text(record_html, meshcat.StaticHtml())
+    return _episode_result(settings, world, outcome, states, handles, context, started)
+
+
+def _trajectory(handles: ClosedLoopHandles, context: Context) -> np.ndarray:
+    log = handles.state_log.FindLog(context)
+    final_time = context.get_time()
+    final_state = handles.plant.GetMyContextFromRoot(context).get_continuous_state_vector()
+    samples = np.vstack([log.sample_times()[None, :], log.data()]).T
+    samples = samples[samples[:, 0] < final_time]
+    return np.vstack([samples, np.concatenate([[final_time], final_state.CopyToVector()])])
+
+
+def _episode_result(
+    settings: EpisodeSettings,
+    world: World,
+    outcome: EpisodeOutcome,
+    states: np.ndarray,
+    handles: ClosedLoopHandles,
+    context: Context,
+    started: float,
+) -> EpisodeResult:
+    success = outcome.success
+    traversal = outcome.traversal_time
+    return EpisodeResult(
+        world=world.index,
+        trial=settings.trial,
+        protocol=settings.protocol,
+        success=success,
+        collision=outcome.reason == "collision",
+        timeout=outcome.reason == "timeout",
+        time_s=float(traversal),
+        score=barn_score(success, traversal, world.optimal_time),
+        optimal_time=world.optimal_time,
+        path_length_m=path_length(states[:, 1:3]),
+        sim_time_s=float(context.get_time()),
+        wall_s=time.perf_counter() - started,
+        planning_steps=int(handles.command_log.FindLog(context).num_samples()),
+        clock_start_s=float(outcome.clock_start_time),
+        goal_distance_m=float(outcome.goal_distance),
+        min_clearance_m=float(outcome.min_clearance),
+        reason=outcome.reason or "unfinished",
+        seed=settings.effective_seed,
+        states=states,
+    )

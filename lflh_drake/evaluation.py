@@ -1,0 +1,728 @@
+"""Closed-loop BARN evaluation: ``lflh evaluate`` and :func:`evaluate`.
+
+Runs a local planner (``dwa`` or ``lflh``) on a selection of worlds, ``trials`` times each,
+under the ``challenge`` or ``paper`` protocol (see
+:mod:`lflh_drake.diagrams.closed_loop_ugv`), in parallel worker processes, and writes:
+
+``DIR/results.csv``
+    one row per run, appended (flushed and fsynced) as runs finish; columns
+    :data:`RESULT_COLUMNS`. A run whose simulation raised is a row with its ``error``
+    message and empty outcome columns.
+``DIR/summary.json``
+    written atomically at the end: :func:`lflh_drake.metrics.summarize_runs` of the
+    requested runs, plus the settings, counts and wall time.
+``DIR/settings.json``
+    the evaluation's settings, written when it starts; a later run into the same DIR
+    must agree on them (other indices or more trials are fine).
+``DIR/replays/world_WWW_trial_T.html``
+    with ``--record``: a self-contained Meshcat replay of every run.
+
+Re-running with the same ``--out`` skips the runs that already have a row without error
+(the latest row of a (world, trial) counts), so an interrupted evaluation loses at most
+its in-flight runs; runs that ended in an error are retried.
+
+Workers use the ``spawn`` start method (Drake contexts do not pickle and forked Drake
+processes can hang), build every diagram inside the worker, and run torch with one
+thread. ``--workers 1`` runs in this process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import contextlib
+import csv
+import io
+import math
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from lflh_drake.worlds.barn import WorldSet, load_world_set
+
+RESULT_COLUMNS = (
+    "world",
+    "trial",
+    "success",
+    "collision",
+    "timeout",
+    "time_s",
+    "score",
+    "reason",
+    "optimal_time",
+    "path_length_m",
+    "sim_time_s",
+    "wall_s",
+    "planning_steps",
+    "clock_start_s",
+    "goal_distance_m",
+    "min_clearance_m",
+    "seed",
+    "protocol",
+    "error",
+)
+_INT_COLUMNS = ("world", "trial", "planning_steps", "seed")
+_BOOL_COLUMNS = ("success", "collision", "timeout")
+_FLOAT_COLUMNS = (
+    "time_s",
+    "score",
+    "optimal_time",
+    "path_length_m",
+    "sim_time_s",
+    "wall_s",
+    "clock_start_s",
+    "goal_distance_m",
+    "min_clearance_m",
+)
+# Settings that must match between runs written into one folder.
+_IDENTITY_KEYS = (
+    "planner",
+    "weights",
+    "dwa_config",
+    "protocol",
+    "time_limit",
+    "goal_tolerance",
+    "worlds",
+    "lidar_noise_std",
+)
+PLANNER_CHOICES = ("lflh", "dwa")
+DWA_CONFIG_CHOICES = ("barn", "fast")
+
+
+class EvaluationError(ValueError):
+    """Bad evaluation input (worlds, indices, planner, output folder): a one-line message."""
+
+
+# --------------------------------------------------------------------------- indices
+
+
+def parse_indices(text: str | None, count: int, source: str = "the world set") -> list[int]:
+    """World indices from ``"3"``, ``"0:50"``, ``"0:300:6"`` or a comma list of those.
+
+    ``None`` selects all ``count`` worlds. Every index (and every explicit slice bound)
+    must lie inside the set; duplicates are dropped, first occurrence kept.
+    """
+    if text is None:
+        return list(range(count))
+    indices: list[int] = []
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            raise EvaluationError(f"--indices {text!r}: empty item")
+        try:
+            parts = [int(p) if p.strip() else None for p in item.split(":")]
+        except ValueError:
+            raise EvaluationError(
+                f"--indices {text!r}: {item!r} is not an index or a slice START:STOP[:STEP]"
+            ) from None
+        if len(parts) == 1:
+            (index,) = parts
+            if index is None or not 0 <= index < count:
+                raise EvaluationError(
+                    f"--indices: world index {item} is out of range: {source} has {count} "
+                    f"worlds, valid indices 0..{count - 1}"
+                )
+            indices.append(index)
+            continue
+        if len(parts) > 3:
+            raise EvaluationError(f"--indices {text!r}: {item!r} has more than two ':'")
+        start, stop, *rest = parts
+        step = rest[0] if rest else None
+        if step == 0:
+            raise EvaluationError(f"--indices {text!r}: slice step cannot be 0")
+        for bound in (start, stop):
+            if bound is not None and not 0 <= bound <= count:
+                raise EvaluationError(
+                    f"--indices: slice {item} reaches outside {source}, which has {count} "
+                    f"worlds (bounds 0..{count})"
+                )
+        indices.extend(range(count)[slice(start, stop, step)])
+    unique = list(dict.fromkeys(indices))
+    if not unique:
+        raise EvaluationError(f"--indices {text!r} selects no worlds")
+    return unique
+
+
+# --------------------------------------------------------------------------- results.csv
+
+
+def _format_value(value: object) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        return repr(value)
+    return " ".join(str(value).split())  # one line, no stray whitespace
+
+
+def format_result_row(row: dict) -> str:
+    """One CSV line (with newline) of ``row`` in :data:`RESULT_COLUMNS` order."""
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerow(
+        [_format_value(row.get(column)) for column in RESULT_COLUMNS]
+    )
+    return buffer.getvalue()
+
+
+class ResultsWriter:
+    """Appends rows to ``results.csv``, each with one ``write`` then ``fsync``.
+
+    A line is written by a single system call on an append-mode descriptor, so a killed
+    process leaves whole lines; a torn last line (power loss) is terminated before the
+    next append and ignored by :func:`read_results`.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        if new:
+            self._write(",".join(RESULT_COLUMNS) + "\n")
+        elif not _ends_with_newline(self.path):
+            self._write("\n")
+
+    def _write(self, text: str) -> None:
+        data = text.encode()
+        written = os.write(self._fd, data)
+        if written != len(data):  # pragma: no cover - regular files write fully
+            raise OSError(f"{self.path}: short write")
+        os.fsync(self._fd)
+
+    def append(self, row: dict) -> None:
+        self._write(format_result_row(row))
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> ResultsWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _ends_with_newline(path: Path) -> bool:
+    with open(path, "rb") as handle:
+        handle.seek(-1, os.SEEK_END)
+        return handle.read(1) == b"\n"
+
+
+def _parse_row(raw: dict) -> dict | None:
+    """Typed row, or None if it is malformed (missing or unparsable fields)."""
+    if None in raw or any(value is None for value in raw.values()):
+        return None  # too many or too few fields
+    row: dict = {}
+    try:
+        for column, value in raw.items():
+            if column in _INT_COLUMNS:
+                row[column] = int(value) if value != "" else None
+            elif column in _BOOL_COLUMNS:
+                row[column] = None if value == "" else bool(int(value))
+            elif column in _FLOAT_COLUMNS:
+                row[column] = float(value) if value != "" else math.nan
+            else:
+                row[column] = value
+    except ValueError:
+        return None
+    if row.get("world") is None or row.get("trial") is None:
+        return None
+    if not row.get("error") and row.get("success") is None:
+        return None
+    return row
+
+
+def read_results(path: str | os.PathLike) -> list[dict]:
+    """The rows of a ``results.csv``, typed (bools, ints, floats; NaN for empty floats).
+
+    Malformed lines (a torn last line) are skipped. Rows keep file order; see
+    :func:`latest_rows` for one row per (world, trial).
+    """
+    path = Path(path)
+    text = path.read_text()
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # drop a torn last line
+    rows = []
+    for raw in csv.DictReader(io.StringIO(text)):
+        row = _parse_row(raw)
+        if row is not None:
+            rows.append(row)
+    return rows
+
+
+def latest_rows(rows: Iterable[dict]) -> dict[tuple[int, int], dict]:
+    """The last row of each (world, trial), in order of first appearance."""
+    latest: dict[tuple[int, int], dict] = {}
+    for row in rows:
+        latest[(row["world"], row["trial"])] = row
+    return latest
+
+
+# --------------------------------------------------------------------------- workers
+
+
+@dataclass(frozen=True)
+class _Task:
+    settings: object  # EpisodeSettings (imported lazily)
+    worlds: str | None  # path, or None for the bundled BARN worlds
+    record_html: str | None
+    planner_factory: Callable | None
+    global_planner_factory: Callable | None
+
+
+_WORLD_SETS: dict[str | None, WorldSet] = {}
+
+
+def _world_set(source: str | None) -> WorldSet:
+    if source not in _WORLD_SETS:
+        _WORLD_SETS[source] = load_world_set(source)
+    return _WORLD_SETS[source]
+
+
+def _init_worker() -> None:
+    """Worker start: one thread for torch / BLAS (set before torch is imported)."""
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[name] = "1"
+
+
+def _limit_torch_threads() -> None:
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+
+
+@contextlib.contextmanager
+def _torch_single_thread() -> Iterator[None]:
+    """One torch thread while runs go in this process, restored after.
+
+    Batch-1 planner queries are ~50x slower with two threads than with one (thread
+    start-up per call; 4.5 ms against 0.09 ms for the 722-256-256-2 MLP here).
+    """
+    try:
+        import torch
+    except ImportError:  # pragma: no cover - torch is a dependency
+        yield
+        return
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _run_task(task: _Task) -> dict:
+    """One run as a results row; any exception becomes the row's ``error``."""
+    from lflh_drake.diagrams.closed_loop_ugv import run_episode
+
+    started = time.perf_counter()
+    settings = task.settings
+    try:
+        result = run_episode(
+            settings,
+            _world_set(task.worlds),
+            record_html=task.record_html,
+            planner_factory=task.planner_factory,
+            global_planner_factory=task.global_planner_factory,
+        )
+        row = result.to_row()
+        row["error"] = ""
+        return row
+    except Exception as error:  # noqa: BLE001 - the row records it; the evaluation goes on
+        return _error_row(settings, f"{type(error).__name__}: {error}", started)
+
+
+def _run_task_in_worker(task: _Task) -> dict:
+    _limit_torch_threads()
+    row = _run_task(task)
+    _limit_torch_threads()
+    return row
+
+
+def _error_row(settings, message: str, started: float) -> dict:
+    return {
+        "world": settings.world_index,
+        "trial": settings.trial,
+        "protocol": settings.protocol,
+        "seed": settings.effective_seed,
+        "wall_s": time.perf_counter() - started,
+        "error": message or "error",
+    }
+
+
+# --------------------------------------------------------------------------- evaluate
+
+
+def _check_planner(
+    planner: str, weights: str | None, dwa_config: str, planner_factory: Callable | None
+) -> None:
+    """Build the planner once here, so a bad kind, preset or weights file fails early."""
+    from lflh_drake.diagrams.closed_loop_ugv import make_local_planner
+
+    if planner_factory is not None:
+        return
+    if planner not in PLANNER_CHOICES:
+        raise EvaluationError(f"unknown planner {planner!r}; expected one of {PLANNER_CHOICES}")
+    if weights is not None and planner != "lflh":
+        raise EvaluationError("--weights applies to --planner lflh only")
+    try:
+        make_local_planner(planner, weights, dwa_config)
+    except Exception as error:  # noqa: BLE001 - shown to the user as one line
+        what = f"planner weights {weights!r}" if planner == "lflh" else f"{planner} planner"
+        message = " ".join(str(error).split())
+        if not isinstance(error, ValueError | FileNotFoundError):
+            message = f"{type(error).__name__}: {message}"
+        raise EvaluationError(f"{what}: {message}") from error
+
+
+def _identity(settings: dict) -> dict:
+    return {key: settings.get(key) for key in _IDENTITY_KEYS}
+
+
+def _check_out_dir(out_dir: Path, settings: dict) -> None:
+    from lflh_drake.io import atomic_write_json
+
+    path = out_dir / "settings.json"
+    if path.is_file():
+        import json
+
+        try:
+            previous = json.loads(path.read_text())
+        except ValueError as error:
+            raise EvaluationError(f"{path}: not a readable settings file ({error})") from error
+        differing = {
+            key: (previous.get(key), value)
+            for key, value in _identity(settings).items()
+            if previous.get(key) != value
+        }
+        if differing:
+            details = ", ".join(
+                f"{k}: {old!r} there, {new!r} now" for k, (old, new) in differing.items()
+            )
+            raise EvaluationError(
+                f"{out_dir} holds results of other settings ({details}); use another --out"
+            )
+        settings = {**previous, **settings}
+    atomic_write_json(path, settings)
+
+
+def evaluate(
+    planner: str = "dwa",
+    worlds: str | os.PathLike | None = "barn",
+    indices: str | Sequence[int] | None = None,
+    trials: int = 1,
+    protocol: str = "challenge",
+    workers: int = 1,
+    out_dir: str | os.PathLike = "out/evaluation",
+    *,
+    weights: str | None = None,
+    dwa_config: str = "fast",
+    time_limit: float | None = None,
+    goal_tolerance: float | None = None,
+    lidar_noise_std: float | None = None,
+    record: bool = False,
+    progress: bool = True,
+    planner_factory: Callable | None = None,
+    global_planner_factory: Callable | None = None,
+) -> dict:
+    """Evaluate a planner on BARN worlds; write ``out_dir``'s files; return the summary.
+
+    Args:
+        planner: ``"dwa"`` or ``"lflh"`` (ignored when ``planner_factory`` is given).
+        worlds: ``"barn"`` or None for the bundled 300 worlds, or a world-set ``.npz``.
+        indices: a SLICE string (see :func:`parse_indices`), a list of indices, or None
+            for every world.
+        trials: runs per world (trial ``k`` seeds the LiDAR noise; see
+            :func:`~lflh_drake.diagrams.closed_loop_ugv.episode_seed`).
+        protocol: ``"challenge"`` (100 s) or ``"paper"`` (50 s).
+        workers: worker processes (``spawn``); 1 runs in this process.
+        weights, dwa_config: the planner's weights (LfLH) or preset (DWA).
+        time_limit, goal_tolerance: override the protocol's.
+        record: write a Meshcat replay of every run under ``out_dir/replays``.
+        planner_factory, global_planner_factory: custom planners, as picklable
+            module-level callables (``() -> System`` and ``(goal_xy) -> System``).
+
+    Raises:
+        EvaluationError (a ValueError) / WorldFileError for bad input, before any run.
+    """
+    from lflh_drake.diagrams.closed_loop_ugv import (
+        DEFAULT_LFLH_WEIGHTS,
+        LIDAR_NOISE_STD,
+        EpisodeSettings,
+    )
+    from lflh_drake.io import atomic_write_json
+    from lflh_drake.metrics import summarize_runs
+
+    started = time.perf_counter()
+    if trials < 1:
+        raise EvaluationError(f"--trials must be >= 1, got {trials}")
+    if workers < 1:
+        raise EvaluationError(f"--workers must be >= 1, got {workers}")
+    source = None if worlds is None or str(worlds) == "barn" else str(Path(worlds).resolve())
+    _WORLD_SETS.clear()  # read the file afresh: it may have changed since a previous call
+    world_set = _world_set(source)
+    if indices is None or isinstance(indices, str):
+        selected = parse_indices(indices, len(world_set), world_set.source)
+    else:
+        selected = parse_indices(
+            ",".join(str(int(i)) for i in indices), len(world_set), world_set.source
+        )
+    if lidar_noise_std is None:
+        lidar_noise_std = LIDAR_NOISE_STD
+    if planner_factory is None and planner == "lflh":
+        weights = weights or DEFAULT_LFLH_WEIGHTS
+    # Validates protocol, time limit and tolerance.
+    template = EpisodeSettings(
+        protocol=protocol,
+        time_limit=time_limit,
+        goal_tolerance=goal_tolerance,
+        planner=planner,
+        weights=weights,
+        dwa_config=dwa_config,
+        lidar_noise_std=lidar_noise_std,
+    )
+    _check_planner(planner, weights, dwa_config, planner_factory)
+
+    out_dir = Path(out_dir)
+    settings = {
+        "planner": planner if planner_factory is None else _qualified_name(planner_factory),
+        "weights": weights,
+        "dwa_config": dwa_config if planner == "dwa" or planner_factory is not None else None,
+        "protocol": protocol,
+        "time_limit": template.effective_time_limit,
+        "goal_tolerance": goal_tolerance,
+        "worlds": "barn" if source is None else source,
+        "lidar_noise_std": lidar_noise_std,
+        "global_planner": (
+            "default" if global_planner_factory is None else _qualified_name(global_planner_factory)
+        ),
+    }
+    _check_out_dir(out_dir, settings)
+    results_path = out_dir / "results.csv"
+    existing = latest_rows(read_results(results_path)) if results_path.is_file() else {}
+    runs = [(world, trial) for world in selected for trial in range(trials)]
+    done = {key for key, row in existing.items() if not row.get("error")}
+    pending = [key for key in runs if key not in done]
+
+    replays = out_dir / "replays"
+    tasks = [
+        _Task(
+            settings=_replace_settings(template, world, trial),
+            worlds=source,
+            record_html=str(replays / f"world_{world:03d}_trial_{trial}.html") if record else None,
+            planner_factory=planner_factory,
+            global_planner_factory=global_planner_factory,
+        )
+        for world, trial in pending
+    ]
+    new_rows = _run_tasks(
+        tasks, results_path, workers, progress, len(runs), len(runs) - len(pending)
+    )
+
+    rows = latest_rows(read_results(results_path)) if results_path.is_file() else {}
+    rows.update({(row["world"], row["trial"]): row for row in new_rows})
+    requested = [rows[key] for key in runs if key in rows]
+    summary = summarize_runs(requested)
+    summary.update(
+        {
+            "requested_runs": len(runs),
+            "skipped_done_runs": len(runs) - len(pending),
+            "new_runs": len(new_rows),
+            "indices": selected,
+            "trials": trials,
+            "settings": settings,
+            "results_csv": str(results_path),
+            "wall_s": time.perf_counter() - started,
+        }
+    )
+    atomic_write_json(out_dir / "summary.json", _json_safe(summary))
+    return summary
+
+
+def _replace_settings(template, world: int, trial: int):
+    import dataclasses
+
+    return dataclasses.replace(template, world_index=world, trial=trial)
+
+
+def _qualified_name(function: Callable) -> str:
+    return f"{getattr(function, '__module__', '?')}.{getattr(function, '__qualname__', function)}"
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _run_tasks(
+    tasks: list[_Task], results_path: Path, workers: int, progress: bool, total: int, done: int
+) -> list[dict]:
+    from tqdm import tqdm
+
+    rows: list[dict] = []
+    bar = tqdm(total=total, initial=done, desc="evaluate", unit="run", disable=not progress)
+    successes = 0
+
+    def finish(row: dict) -> None:
+        nonlocal successes
+        writer.append(row)
+        rows.append(row)
+        successes += bool(row.get("success"))
+        bar.set_postfix(successes=successes, errors=sum(bool(r.get("error")) for r in rows))
+        bar.update()
+
+    with ResultsWriter(results_path) as writer, bar:
+        if not tasks:
+            return rows
+        if workers == 1:
+            with _torch_single_thread():
+                for task in tasks:
+                    finish(_run_task(task))
+            return rows
+        context = multiprocessing.get_context("spawn")
+        executor = concurrent.futures.ProcessPoolExecutor(
+            max_workers=min(workers, len(tasks)), mp_context=context, initializer=_init_worker
+        )
+        try:
+            futures = {executor.submit(_run_task_in_worker, task): task for task in tasks}
+            for future in concurrent.futures.as_completed(futures):
+                task = futures[future]
+                try:
+                    row = future.result()
+                except Exception as error:  # noqa: BLE001 - e.g. a worker process died
+                    row = _error_row(
+                        task.settings, f"{type(error).__name__}: {error}", time.perf_counter()
+                    )
+                    row["wall_s"] = math.nan
+                finish(row)
+        except BaseException:
+            executor.shutdown(wait=False, cancel_futures=True)
+            raise
+        executor.shutdown(wait=True)
+    return rows
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """Handler of ``lflh evaluate``."""
+    try:
+        summary = _evaluate_from_args(args)
+    except KeyboardInterrupt:
+        print(
+            f"lflh evaluate: interrupted; finished runs are in {Path(args.out) / 'results.csv'}, "
+            "run the same command again to resume",
+            file=sys.stderr,
+        )
+        return 130
+    print(format_summary(summary))
+    out = Path(args.out)
+    for name in ("results.csv", "summary.json"):
+        print(f"wrote {out / name}")
+    if args.record:
+        print(f"wrote replays under {out / 'replays'}")
+    return 0
+
+
+def _evaluate_from_args(args: argparse.Namespace) -> dict:
+    return evaluate(
+        planner=args.planner,
+        worlds=args.worlds,
+        indices=args.indices,
+        trials=args.trials,
+        protocol=args.protocol,
+        workers=args.workers,
+        out_dir=args.out,
+        weights=args.weights,
+        dwa_config=args.dwa_config,
+        time_limit=args.time_limit,
+        goal_tolerance=args.goal_tolerance,
+        record=args.record,
+        progress=not args.quiet,
+    )
+
+
+def format_summary(summary: dict) -> str:
+    """Two lines: counts and rates, then times and score."""
+
+    def number(value, digits: int = 3) -> str:
+        return "n/a" if value is None else f"{value:.{digits}f}"
+
+    first = (
+        f"{summary['valid_runs']} runs on {summary['worlds']} worlds: success "
+        f"{number(summary['success_rate'])}, collision {number(summary['collision_rate'])}, "
+        f"timeout {number(summary['timeout_rate'])}"
+        + (f" ({summary['errors']} runs failed with an error)" if summary["errors"] else "")
+    )
+    second = (
+        f"time over successes {number(summary['time_mean_s'], 2)} +- "
+        f"{number(summary['time_std_s'], 2)} s (Table I: {summary['paper_time']}), "
+        f"BARN score {number(summary['barn_score'])}"
+    )
+    return first + "\n" + second
+
+
+def add_evaluate_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add ``evaluate`` to an argparse ``subparsers`` object (the ``lflh`` verbs)."""
+    parser = subparsers.add_parser(
+        "evaluate", help="closed-loop runs on BARN worlds -> DIR/results.csv, DIR/summary.json"
+    )
+    parser.add_argument("--planner", required=True, choices=PLANNER_CHOICES)
+    parser.add_argument(
+        "--weights",
+        default=None,
+        metavar="PATH",
+        help="LfLH planner file or shipped name (default jackal-2.0)",
+    )
+    parser.add_argument(
+        "--dwa-config", default="fast", choices=DWA_CONFIG_CHOICES, help="DWA preset"
+    )
+    parser.add_argument(
+        "--worlds", default="barn", help="'barn' (the bundled 300 worlds) or a world set .npz"
+    )
+    parser.add_argument(
+        "--indices",
+        default=None,
+        metavar="SLICE",
+        help="worlds to run: 'I', 'START:STOP[:STEP]' or a comma list of those (default all)",
+    )
+    parser.add_argument("--trials", type=int, default=1, help="runs per world")
+    parser.add_argument("--protocol", default="challenge", choices=("challenge", "paper"))
+    parser.add_argument("--workers", type=int, default=1, help="worker processes")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument(
+        "--record",
+        action="store_true",
+        help="save a Meshcat replay of every run as DIR/replays/world_WWW_trial_T.html "
+        "(~2.6 MB each)",
+    )
+    parser.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        metavar="S",
+        help="override the protocol's limit (100 s challenge, 50 s paper)",
+    )
+    parser.add_argument(
+        "--goal-tolerance",
+        type=float,
+        default=None,
+        metavar="M",
+        help="override the world set's goal tolerance (1.0 m for BARN)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run_evaluate)
+    return parser

@@ -1,0 +1,1 @@
+"""Navigation without a map: an occupancy grid built from scans, A*, and DWA."""

@@ -1,0 +1,225 @@
+"""Episode monitors: footprint collision, goal and timeout checks for closed-loop runs.
+
+The geometric checks are plain functions; :class:`EpisodeMonitor` combines them into the
+callable that ``Simulator.set_monitor`` calls after every simulator step, and stops the
+run (``EventStatus.ReachedTermination``) on the first of collision, goal or timeout.
+
+Frames: W the world, B the robot body (x forward, y left, origin at the footprint's
+centre). ``X_WB`` is (x, y, yaw) in m, m, rad.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+from pydrake.systems.framework import Context, EventStatus, System
+
+from lflh_drake.metrics import CLOCK_START_DISTANCE, interpolate_crossing
+
+
+def footprint_disc_distances(
+    X_WB: ArrayLike,
+    footprint: tuple[float, float],
+    centers: ArrayLike,
+    radii: float | ArrayLike,
+) -> np.ndarray:
+    """Exact signed distances (m) from a box footprint at X_WB to each disc.
+
+    The footprint is the box (length along B's x, width along B's y) centred on B's
+    origin. Positive: the gap between box and disc; zero: touching; negative: overlap
+    (minus the penetration depth of the disc's centre into the box, less its radius).
+
+    Args:
+        X_WB: body pose (x, y, yaw), shape (3,).
+        footprint: (length, width) of the box (m).
+        centers: disc centres p_WC, shape (K, 2).
+        radii: disc radii, scalar or (K,).
+
+    Returns:
+        (K,) signed distances.
+    """
+    X_WB = np.asarray(X_WB, dtype=float)
+    if X_WB.shape != (3,):
+        raise ValueError(f"X_WB must have shape (3,), got {X_WB.shape}")
+    centers = np.asarray(centers, dtype=float).reshape(-1, 2)
+    half_extents = 0.5 * np.asarray(footprint, dtype=float)
+    if half_extents.shape != (2,) or np.any(half_extents <= 0.0):
+        raise ValueError(f"footprint must be (length, width) > 0, got {footprint}")
+    cos_yaw, sin_yaw = math.cos(X_WB[2]), math.sin(X_WB[2])
+    p_BC_W = centers - X_WB[:2]
+    # R_WB^T p: disc centres in the body frame.
+    p_BC = np.stack(
+        [
+            cos_yaw * p_BC_W[:, 0] + sin_yaw * p_BC_W[:, 1],
+            -sin_yaw * p_BC_W[:, 0] + cos_yaw * p_BC_W[:, 1],
+        ],
+        axis=1,
+    )
+    excess = np.abs(p_BC) - half_extents  # per axis, > 0 outside the box's slab
+    outside = np.linalg.norm(np.maximum(excess, 0.0), axis=1)
+    inside = np.minimum(excess.max(axis=1), 0.0)
+    return outside + inside - np.asarray(radii, dtype=float)
+
+
+def footprint_clearance(
+    X_WB: ArrayLike,
+    footprint: tuple[float, float],
+    centers: ArrayLike,
+    radii: float | ArrayLike,
+) -> float:
+    """Smallest signed footprint-disc distance (m); +inf without discs."""
+    centers = np.asarray(centers, dtype=float).reshape(-1, 2)
+    if centers.shape[0] == 0:
+        return math.inf
+    return float(footprint_disc_distances(X_WB, footprint, centers, radii).min())
+
+
+def in_collision(
+    X_WB: ArrayLike,
+    footprint: tuple[float, float],
+    centers: ArrayLike,
+    radii: float | ArrayLike,
+) -> bool:
+    """Whether the footprint touches or overlaps any disc (any contact is a collision)."""
+    return footprint_clearance(X_WB, footprint, centers, radii) <= 0.0
+
+
+def goal_reached(p_WB: ArrayLike, goal_xy: ArrayLike, tolerance: float) -> bool:
+    """Whether the body origin lies within ``tolerance`` (m) of the goal."""
+    offset = np.asarray(p_WB, dtype=float)[:2] - np.asarray(goal_xy, dtype=float)
+    return bool(np.hypot(*offset) <= tolerance)
+
+
+def timed_out(time_s: float, clock_start_s: float, time_limit: float) -> bool:
+    """Whether the run has used up ``time_limit`` (s).
+
+    The limit counts from the traversal clock's start (the robot has moved 0.1 m); a
+    robot that has not started within ``time_limit`` of the episode's start times out
+    too (``clock_start_s`` NaN).
+    """
+    origin = 0.0 if math.isnan(clock_start_s) else clock_start_s
+    return time_s - origin >= time_limit
+
+
+@dataclass
+class EpisodeOutcome:
+    """What an :class:`EpisodeMonitor` saw. Times in s of simulated time."""
+
+    reason: str | None = None  # "collision", "goal", "timeout"; None while running
+    end_time: float = math.nan  # goal: interpolated arrival; else the step that ended it
+    clock_start_time: float = math.nan  # robot 0.1 m from its start (interpolated)
+    min_clearance: float = math.inf  # m, smallest footprint-disc distance seen
+    goal_distance: float = math.nan  # m, body origin to goal at the end
+    steps: int = 0  # monitor calls (simulator steps)
+
+    @property
+    def success(self) -> bool:
+        return self.reason == "goal"
+
+    @property
+    def traversal_time(self) -> float:
+        """end_time - clock_start_time (s); NaN if the clock never started."""
+        return self.end_time - self.clock_start_time
+
+
+class EpisodeMonitor:
+    """``Simulator.set_monitor`` callable: stops on collision, goal or timeout.
+
+    Reads the pose of ``plant`` (a system whose continuous state starts with x, y, yaw,
+    e.g. ``JackalPlant``) from the root context after each step. The collision check is
+    exact (box footprint vs discs); the goal crossing and the traversal clock start are
+    interpolated between steps, so their times do not depend on the step size. Checks run
+    in the order collision, goal, timeout: a step that both touches a cylinder and enters
+    the goal region is a collision.
+    """
+
+    def __init__(
+        self,
+        plant: System,
+        footprint: tuple[float, float],
+        disc_centers: ArrayLike,
+        disc_radius: float,
+        goal_xy: ArrayLike,
+        goal_tolerance: float,
+        time_limit: float,
+        clock_start_distance: float = CLOCK_START_DISTANCE,
+    ) -> None:
+        if not time_limit > 0.0:
+            raise ValueError(f"time_limit must be > 0, got {time_limit}")
+        if not goal_tolerance > 0.0:
+            raise ValueError(f"goal_tolerance must be > 0, got {goal_tolerance}")
+        self._plant = plant
+        self._footprint = tuple(float(v) for v in footprint)
+        self._centers = np.asarray(disc_centers, dtype=float).reshape(-1, 2)
+        self._radius = float(disc_radius)
+        self._goal_xy = np.asarray(goal_xy, dtype=float).reshape(2)
+        self._tolerance = float(goal_tolerance)
+        self._time_limit = float(time_limit)
+        self._clock_start_distance = float(clock_start_distance)
+        # Only discs this near the body origin can touch the footprint.
+        self._reach = 0.5 * math.hypot(*self._footprint) + self._radius
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous episode."""
+        self.outcome = EpisodeOutcome()
+        self._start_xy: np.ndarray | None = None
+        self._previous: tuple[float, float, float] | None = None  # t, moved, goal distance
+
+    @property
+    def time_limit(self) -> float:
+        return self._time_limit
+
+    def clearance(self, X_WB: np.ndarray) -> float:
+        """Smallest footprint-disc distance (m) at X_WB; +inf when no disc is near."""
+        near = np.abs(self._centers - X_WB[:2]).max(axis=1) <= self._reach
+        if not near.any():
+            return math.inf
+        return footprint_clearance(X_WB, self._footprint, self._centers[near], self._radius)
+
+    def __call__(self, root_context: Context) -> EventStatus:
+        context = self._plant.GetMyContextFromRoot(root_context)
+        X_WB = context.get_continuous_state_vector().CopyToVector()[:3]
+        time = root_context.get_time()
+        outcome = self.outcome
+        outcome.steps += 1
+        if self._start_xy is None:
+            self._start_xy = X_WB[:2].copy()
+        moved = float(np.hypot(*(X_WB[:2] - self._start_xy)))
+        goal_distance = float(np.hypot(*(X_WB[:2] - self._goal_xy)))
+        previous, self._previous = self._previous, (time, moved, goal_distance)
+        outcome.goal_distance = goal_distance
+
+        if math.isnan(outcome.clock_start_time) and moved >= self._clock_start_distance:
+            outcome.clock_start_time = (
+                time
+                if previous is None
+                else interpolate_crossing(
+                    previous[0], previous[1], time, moved, self._clock_start_distance
+                )
+            )
+        clearance = self.clearance(X_WB)
+        outcome.min_clearance = min(outcome.min_clearance, clearance)
+        if clearance <= 0.0:
+            return self._terminate("collision", time)
+        if goal_distance <= self._tolerance:
+            arrival = (
+                time
+                if previous is None
+                else interpolate_crossing(
+                    previous[0], -previous[2], time, -goal_distance, -self._tolerance
+                )
+            )
+            return self._terminate("goal", arrival)
+        if timed_out(time, outcome.clock_start_time, self._time_limit):
+            origin = 0.0 if math.isnan(outcome.clock_start_time) else outcome.clock_start_time
+            return self._terminate("timeout", origin + self._time_limit)
+        return EventStatus.Succeeded()
+
+    def _terminate(self, reason: str, end_time: float) -> EventStatus:
+        self.outcome.reason = reason
+        self.outcome.end_time = float(end_time)
+        return EventStatus.ReachedTermination(self._plant, reason)
