@@ -423,7 +423,7 @@ def run_episode(
     )
     monitor = EpisodeMonitor(
         handles.plant,
-        robot.footprint,
+        robot.collision_footprint,
         world.cylinders_xy,
         world.cylinder_radius,
         goal_xy,

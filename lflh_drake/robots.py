@@ -77,8 +77,11 @@ class JackalConfig:
     max_linear_acceleration: float = 20.0  # m/s^2
     max_angular_acceleration: float = 25.0  # rad/s^2
     tracking_time_constant: float = 0.05  # s
-    # Collision footprint (length along x, width along y), centred on the body origin.
-    footprint: tuple[float, float] = (0.508, 0.430)  # m, conservative box
+    # Boxes (length along x, width along y) centred on the body origin: planners keep
+    # the conservative ``footprint`` clear; a run counts as a collision when the true
+    # ``collision_footprint`` (chassis 0.42 x 0.31 m plus wheels) touches an obstacle.
+    footprint: tuple[float, float] = (0.508, 0.430)  # m
+    collision_footprint: tuple[float, float] = (0.458, 0.416)  # m
     control_rate_hz: float = 25.0
     lidar: LidarConfig = field(default_factory=LidarConfig)
     odometry: OdometryNoiseConfig = field(default_factory=OdometryNoiseConfig)

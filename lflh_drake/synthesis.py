@@ -52,7 +52,10 @@ class SynthesisConfig:
     clearance: float = 0.5  # m
     range_max: float = 2.5  # m, scans rendered and clipped to this (authors: 2.5 m)
     goal_distance: float = 1.5  # m along the plan (the deployment's local goal)
-    action_index: int = 5  # plan sample taken as the first action (0.1 s ahead)
+    # The plan sample taken as the first action (v_1, omega_1): 0.1 s ahead, a control
+    # period plus the plant's tracking lag. Measured on BARN worlds 0:300:30 (challenge),
+    # 0.1 s gave success 0.6 / score 0.27 against 0.4 / 0.14 for 0.5 s ahead.
+    action_index: int = 5
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -31,25 +31,27 @@ def local_goal_on_path(path_W: np.ndarray, X_WB: np.ndarray, lookahead: float) -
 class LfLHPlanner(LeafSystem):
     """Queries f_theta at 25 Hz and guards it with an HLSD-style safety check.
 
-    .. pydrake_system::
+        .. pydrake_system::
 
-        name: LfLHPlanner
-        input_ports:
-        - scan
-        - state
-        - global_path
-        output_ports:
-        - command
+            name: LfLHPlanner
+            input_ports:
+            - scan
+            - state
+            - global_path
+            output_ports:
+            - command
 
-    Input ``scan``: 720 ranges (m; inf/NaN read as max range). Input ``state``:
-    (x, y, yaw, v, omega) of the robot. Input ``global_path``: abstract (N, 2) world-frame
-    path to the goal. Output ``command``: (v [m/s], omega [rad/s]), held between updates.
+        Input ``scan``: 720 ranges (m; inf/NaN read as max range). Input ``state``:
+        (x, y, yaw, v, omega) of the robot. Input ``global_path``: abstract (N, 2) world-frame
+        path to the goal. Output ``command``: (v [m/s], omega [rad/s]), held between updates.
 
-    Each update picks the local goal ``lookahead`` (1.5 m) ahead on the path; if the goal's
-    bearing is more than 60 deg off, turns in place until it is within 10 deg; otherwise
-    queries f_theta; then rolls the command forward with the plant's dynamics and tests
-    the footprint against the scan (:mod:`lflh_drake.planner.safety`), recovering by
-    turning in place or backing up. Discrete state: (v_cmd, omega_cmd, turning flag).
+        Each update picks the local goal ``lookahead`` (1.5 m) ahead on the path; if the goal's
+        bearing is more than 60 deg off, turns in place until it is within 10 deg; otherwise
+        queries f_theta; then rolls the command forward with the plant's dynamics and tests
+        the footprint against the scan (:mod:`lflh_drake.planner.safety`), recovering by
+        slowing down, then turning in place (keeping the direction a recovery started with) or
+    backing up. Discrete state: (v_cmd, omega_cmd, turning-in-place flag, recovery turn
+    direction).
     """
 
     def __init__(
@@ -70,7 +72,7 @@ class LfLHPlanner(LeafSystem):
         self.DeclareVectorInputPort("scan", robot.lidar.num_beams)
         self.DeclareVectorInputPort("state", 5)
         self.DeclareAbstractInputPort("global_path", AbstractValue.Make(np.zeros((0, 2))))
-        state_index = self.DeclareDiscreteState(3)
+        state_index = self.DeclareDiscreteState(4)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period or 1.0 / robot.control_rate_hz, 0.0, self._update
         )
@@ -91,10 +93,11 @@ class LfLHPlanner(LeafSystem):
         scan = self.get_input_port(0).Eval(context)
         state = self.get_input_port(1).Eval(context)
         path = self.get_input_port(2).Eval(context)
-        turning = context.get_discrete_state_vector().GetAtIndex(2) > 0.5
+        memory = context.get_discrete_state_vector().CopyToVector()
+        turning, recovery_direction = memory[2] > 0.5, memory[3]
         velocity = state[3:5]
         if len(path) == 0:
-            discrete_state.get_mutable_vector().SetFromVector([0.0, 0.0, 0.0])
+            discrete_state.get_mutable_vector().SetFromVector(np.zeros(4))
             return
         goal_B = local_goal_on_path(path, state[:3], self._lookahead)
         bearing = float(np.arctan2(goal_B[1], goal_B[0]))
@@ -108,8 +111,13 @@ class LfLHPlanner(LeafSystem):
                     scan[None], goal_B[None], velocity[None], self._network.config
                 )
                 proposed = self._network(inputs)[0].numpy().astype(float)
-        command, _ = safe_command(proposed, velocity, scan, goal_B, self._safety, self._robot)
-        discrete_state.get_mutable_vector().SetFromVector([command[0], command[1], float(turning)])
+        command, reason = safe_command(
+            proposed, velocity, scan, goal_B, self._safety, self._robot, recovery_direction
+        )
+        recovery_direction = float(np.sign(command[1])) if reason == "turn" else 0.0
+        discrete_state.get_mutable_vector().SetFromVector(
+            [command[0], command[1], float(turning), recovery_direction]
+        )
 
     def _calc_command(self, context: Context, output: BasicVector) -> None:
         output.SetFromVector(context.get_discrete_state_vector().CopyToVector()[:2])

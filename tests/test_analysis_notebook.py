@@ -2,7 +2,6 @@
 
 import json
 import math
-import sys
 from pathlib import Path
 
 import nbformat
@@ -10,13 +9,11 @@ import numpy as np
 import pytest
 from nbclient import NotebookClient
 
+from lflh_drake import reporting as barn_tables
 from lflh_drake.evaluation import ResultsWriter
 from lflh_drake.io import atomic_write_json
 
 ANALYSIS = Path(__file__).resolve().parents[1] / "analysis"
-sys.path.insert(0, str(ANALYSIS))
-
-import barn_tables  # noqa: E402
 
 
 def _write_results(path, worlds, trials, success_rate, mean_time, seed, time_limit=50.0):

@@ -52,20 +52,22 @@ def distance_transform(occupied: np.ndarray, resolution: float, max_distance: fl
     previous = np.maximum.accumulate(np.where(occupied, index, -far), axis=0)
     following = np.minimum.accumulate(np.where(occupied, index, 2 * far)[::-1], axis=0)[::-1]
     column = np.minimum(np.minimum(index - previous, following - index), cap + 1)
-    column_squared = column.astype(np.float64) ** 2
-    # Pass 2: D^2(i, j) = min_k (j - k)^2 + column^2(i, k); only |j - k| <= cap matters.
-    squared = column_squared.copy()
-    for offset in range(1, min(cap, occupied.shape[1] - 1) + 1):
-        shifted_cost = offset * offset
-        np.minimum(
-            squared[:, offset:], column_squared[:, :-offset] + shifted_cost, out=squared[:, offset:]
-        )
-        np.minimum(
-            squared[:, :-offset],
-            column_squared[:, offset:] + shifted_cost,
-            out=squared[:, :-offset],
-        )
-    return np.minimum(np.sqrt(squared) * resolution, max_distance)
+    # Pass 2: D^2(i, j) = min_k (j - k)^2 + column^2(i, k); only |j - k| <= cap matters,
+    # and only rows with a column value within the cap can change. Squared cell counts
+    # are small integers, exact in float32 (half the memory traffic of float64).
+    squared = column.astype(np.float32) ** 2
+    rows = np.flatnonzero(np.any(column <= cap, axis=1))
+    if rows.size:
+        row_squared = squared[rows]
+        best = row_squared.copy()
+        shifted = np.empty_like(row_squared)
+        for offset in range(1, min(cap, occupied.shape[1] - 1) + 1):
+            np.add(row_squared[:, :-offset], offset * offset, out=shifted[:, :-offset])
+            np.minimum(best[:, offset:], shifted[:, :-offset], out=best[:, offset:])
+            np.add(row_squared[:, offset:], offset * offset, out=shifted[:, offset:])
+            np.minimum(best[:, :-offset], shifted[:, offset:], out=best[:, :-offset])
+        squared[rows] = best
+    return np.minimum(np.sqrt(squared.astype(np.float64)) * resolution, max_distance)
 
 
 def scan_endpoints(

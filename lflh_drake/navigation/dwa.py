@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from enum import IntEnum
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -170,8 +171,6 @@ DWA_PRESETS: dict[str, DwaConfig] = {
         num_linear_samples=24,
         num_angular_samples=80,
         local_goal_distance=5.0,
-        # Arcs reach 4 m: a coarser field keeps the step affordable.
-        grid_resolution=0.05,
     ),
 }
 
@@ -194,7 +193,9 @@ class ObstacleField:
     reads its cell, less a cell diagonal: half for the query's offset from the cell
     centre, half for each point's offset from its cell's centre, so the result is a lower
     bound on the true distance, short of it by at most two cell diagonals
-    (``2 sqrt(2) resolution``), and never above the cap.
+    (``2 sqrt(2) resolution``), and never above the cap ``max_distance``. Points outside
+    the window are dropped, and queries outside it read the cap: size the window to hold
+    every query plus ``max_distance`` (:func:`field_half_size` does for DWA's arcs).
     """
 
     def __init__(
@@ -262,34 +263,19 @@ def footprint_circles(
 
 
 def footprint_clearance(
-    poses: np.ndarray,
-    field: ObstacleField,
-    circles: tuple[np.ndarray, np.ndarray],
-    enough: float = math.inf,
+    poses: np.ndarray, field: ObstacleField, circles: tuple[np.ndarray, np.ndarray]
 ) -> np.ndarray:
     """(..., 3) poses X_WB -> (...) lower bound (m) on the gap between the footprint at
     each pose and the nearest obstacle. Negative values flag a possible overlap; an
-    overlap always reads negative, though not as deep as it is.
-
-    Poses whose circumscribed disc alone clears by ``enough`` skip the disc-by-disc
-    test and report that (smaller, still valid) bound: only smaller gaps matter.
-    """
+    overlap always reads negative, though not as deep as it is."""
     centres, radii = circles
-    batch_shape = poses.shape[:-1]
-    poses = poses.reshape(-1, 3)
-    x, y, yaw = poses[:, 0], poses[:, 1], poses[:, 2]
-    circumradius = float(np.max(np.hypot(centres[:, 0], centres[:, 1]) + radii))
-    gap = field.distance_xy(x, y) - circumradius
-    close = gap < enough
-    if np.any(close):
-        x, y, yaw = x[close, None], y[close, None], yaw[close, None]
-        cos_yaw, sin_yaw = np.cos(yaw), np.sin(yaw)
-        discs = field.distance_xy(
-            x + cos_yaw * centres[:, 0] - sin_yaw * centres[:, 1],
-            y + sin_yaw * centres[:, 0] + cos_yaw * centres[:, 1],
-        )
-        gap[close] = np.min(discs - radii, axis=-1)
-    return gap.reshape(batch_shape)
+    x, y, yaw = poses[..., 0, None], poses[..., 1, None], poses[..., 2, None]
+    cos_yaw, sin_yaw = np.cos(yaw), np.sin(yaw)
+    discs = field.distance_xy(
+        x + cos_yaw * centres[:, 0] - sin_yaw * centres[:, 1],
+        y + sin_yaw * centres[:, 0] + cos_yaw * centres[:, 1],
+    )
+    return np.min(discs - radii, axis=-1)
 
 
 def gather_obstacle_points(
@@ -429,16 +415,25 @@ def evaluate_arcs(
         substeps=2,
     )
     threshold = min(config.footprint_padding, max(current_clearance, 0.0))
-    # Beyond a few clearance scales past the padding the obstacle cost is negligible.
+    # First a bound from the circumscribed disc alone, for every pose at once; only where
+    # it leaves less than a few clearance scales past the padding (beyond that the
+    # obstacle cost is negligible) do the footprint's discs matter.
+    poses = states[1:, :, :3]
+    centres, radii = circles
+    circumradius = float(np.max(np.hypot(centres[:, 0], centres[:, 1]) + radii))
+    coarse = field.distance_xy(poses[..., 0], poses[..., 1]) - circumradius
     enough = config.footprint_padding + _COST_RANGE_SCALES * config.clearance_scale
-    # Step by step, testing only the arcs that are still clear: in clutter most stop early.
+    # Step by step, refining only the arcs still clear: in clutter most stop early.
     clearance = np.full(commands.shape[0], np.inf)
-    alive = np.arange(commands.shape[0])
-    for step_states in states[1:]:
-        gap = footprint_clearance(step_states[alive, :3], field, circles, enough)
-        clearance[alive] = np.minimum(clearance[alive], gap)
-        alive = alive[gap >= threshold]
-        if alive.size == 0:
+    alive = np.ones(commands.shape[0], dtype=bool)
+    for step_poses, gap in zip(poses, coarse, strict=True):
+        refine = np.flatnonzero(alive & (gap < enough))
+        if refine.size:
+            gap = gap.copy()
+            gap[refine] = footprint_clearance(step_poses[refine], field, circles)
+        clearance = np.where(alive, np.minimum(clearance, gap), clearance)
+        alive &= gap >= threshold
+        if not alive.any():
             break
     admissible = clearance >= threshold
 
@@ -485,7 +480,7 @@ class DwaMemory:
     anchor_xy: tuple[float, float] = (math.nan, math.nan)
     anchor_time: float = 0.0
 
-    SIZE = 6
+    SIZE: ClassVar[int] = 6  # entries of the vector form
 
     def to_vector(self) -> np.ndarray:
         return np.array(
@@ -536,14 +531,15 @@ def field_half_size(config: DwaConfig, robot: JackalConfig = JACKAL) -> float:
 
 
 def _field_range(config: DwaConfig, robot: JackalConfig) -> float:
-    # Distances are resolved as far as a footprint disc plus the padding plus the scales
-    # over which the obstacle cost still matters.
-    _, radii = footprint_circles(robot.footprint, config.footprint_discs)
+    # Distances are resolved as far as the footprint's circumscribed disc plus the padding
+    # plus the scales over which the obstacle cost still matters, plus the field's own
+    # error: poses beyond that from every obstacle skip the disc-by-disc test.
     return (
-        radii.max()
+        0.5 * math.hypot(*robot.footprint)
         + config.footprint_padding
         + _COST_RANGE_SCALES * config.clearance_scale
-        + 2.0 * config.grid_resolution
+        + 2.0 * math.sqrt(2.0) * config.grid_resolution
+        + config.grid_resolution
     )
 
 

@@ -20,7 +20,11 @@ from lflh_drake.robots import JACKAL, JackalConfig
 class SafetyConfig:
     horizon: float = 0.5  # s of rolled-out motion checked
     step: float = 0.05  # s between checked poses
-    padding: float = 0.05  # m added to each side of the footprint
+    # m added to each side of the (already conservative) footprint; BARN's narrowest
+    # gaps leave ~0.45 m, so more padding would stop the robot at every one of them.
+    padding: float = 0.0
+    # Before recovering, the proposed command is tried at these fractions of its speed.
+    slow_down_factors: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1)
     recovery_turn_rate: float = 1.5  # rad/s when turning in place
     backup_speed: float = -0.2  # m/s
     turn_in_place_above: float = np.deg2rad(60.0)  # rad heading error to the local goal
@@ -77,13 +81,21 @@ def safe_command(
     goal_B: np.ndarray,
     config: SafetyConfig = SafetyConfig(),  # noqa: B008
     robot: JackalConfig = JACKAL,
+    turn_direction: float = 0.0,
 ) -> tuple[np.ndarray, str]:
-    """The command to send and why: ``"planner"``, ``"turn"`` or ``"backup"``/``"stop"``."""
+    """The command to send and why: ``"planner"``, ``"slow"``, ``"turn"``, ``"backup"`` or
+    ``"stop"``."""
     points = scan_points_body(scan, robot)
-    if command_is_safe(proposed, velocity, points, config, robot):
-        return np.asarray(proposed, dtype=float), "planner"
-    turn_direction = 1.0 if goal_B[1] >= 0.0 else -1.0
-    turn = np.array([0.0, turn_direction * config.recovery_turn_rate])
+    proposed = np.asarray(proposed, dtype=float)
+    for factor in config.slow_down_factors:
+        candidate = np.array([proposed[0] * factor, proposed[1]])
+        if command_is_safe(candidate, velocity, points, config, robot):
+            return candidate, "planner" if factor == 1.0 else "slow"
+    # A recovery keeps the direction it started with (``turn_direction``); flipping toward
+    # the goal's side at every step left the robot rocking in place.
+    if turn_direction == 0.0:
+        turn_direction = 1.0 if goal_B[1] >= 0.0 else -1.0
+    turn = np.array([0.0, np.sign(turn_direction) * config.recovery_turn_rate])
     if command_is_safe(turn, velocity, points, config, robot):
         return turn, "turn"
     backup = np.array([config.backup_speed, 0.0])
