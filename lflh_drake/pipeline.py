@@ -89,12 +89,12 @@ def run_compare(args: argparse.Namespace) -> int:
     out = Path(args.out)
     methods = [
         ("LfLH " + args.weights.removeprefix("jackal-"), "lflh", {"weights": args.weights}),
-        ("DWA 2.0 (fast)", "dwa", {"dwa_config": "fast"}),
-        ("DWA 0.5 (barn)", "dwa", {"dwa_config": "barn"}),
+        ("DWA 2.0", "dwa", {"dwa_config": "fast"}),
+        ("DWA 0.5", "dwa", {"dwa_config": "barn"}),
     ]
     rows = []
     for label, planner, options in methods:
-        folder = out / label.split()[0].lower() / label.split()[-1].strip("()")
+        folder = out / label.split()[0].lower() / label.split()[-1]
         summary = evaluate(
             planner,
             "barn",
@@ -125,7 +125,7 @@ def run_compare(args: argparse.Namespace) -> int:
         [{"label": label, "path": str(f / "results.csv")} for label, _, f in rows]
     )
     figure_path = save_figure(
-        plot_per_world_times(sets, reference="DWA 2.0 (fast)"), out / "per_world_time.png"
+        plot_per_world_times(sets, reference="DWA 2.0"), out / "per_world_time.png"
     )
     print(f"wrote {figure_path}")
     return 0

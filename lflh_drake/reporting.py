@@ -273,8 +273,10 @@ def plot_per_world_times(
     used_colours: set[str] = set()
     for index, result_set in enumerate(result_sets):
         colour = METHOD_COLOURS.get(result_set.method, f"C{index}")
-        if colour in used_colours:  # a second dataset of one method
-            colour = f"C{(index + 4) % 10}"
+        # A second dataset of one method, or a fallback that another set already took.
+        spare = (f"C{(index + k) % 10}" for k in range(4, 14))
+        while colour in used_colours:
+            colour = next(spare)
         used_colours.add(colour)
         times = per_world[result_set.label]
         worlds = [w for w in order if w in times]

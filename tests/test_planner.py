@@ -98,8 +98,14 @@ def test_safety_check_stops_a_command_that_would_collide():
     points = scan_points_body(scan)
     assert not command_is_safe(np.array([2.0, 0.0]), np.array([2.0, 0.0]), points)
     assert command_is_safe(np.array([0.0, 0.0]), np.array([0.0, 0.0]), points)
+    # Slowing down is tried first: half speed still hits, a quarter keeps clear.
     command, reason = safe_command(
-        np.array([2.0, 0.0]), np.array([0.0, 0.0]), scan, np.array([2.0, 0.5])
+        np.array([2.0, 0.4]), np.array([0.0, 0.0]), scan, np.array([2.0, 0.5])
+    )
+    assert reason == "slow" and command[0] == pytest.approx(0.5) and command[1] == 0.4
+    # 0.15 m beyond the bumper no speed is safe: turn in place toward the goal's side.
+    command, reason = safe_command(
+        np.array([2.0, 0.0]), np.array([0.0, 0.0]), _wall_scan(0.35), np.array([2.0, 0.5])
     )
     assert reason == "turn" and command[0] == 0.0 and command[1] > 0.0
     # Boxed in tightly: turning sweeps the corners into the wall, so it backs up.
@@ -132,8 +138,8 @@ def test_system_ports_and_a_safe_forward_command():
     dut.GetInputPort("global_path").FixValue(context, path)
     updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
     np.testing.assert_allclose(updated[:2], np.tanh([0.5, 0.0]) * [2.0, 4.0], rtol=1e-5)
-    # A wall ahead: the safety check overrides f_theta.
-    dut.GetInputPort("scan").FixValue(context, _wall_scan(0.5))
+    # A wall just ahead: the safety check overrides f_theta.
+    dut.GetInputPort("scan").FixValue(context, _wall_scan(0.35))
     dut.GetInputPort("state").FixValue(context, np.array([0, 0, 0, 0.9, 0.0]))
     updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
     assert updated[0] <= 0.0
@@ -142,3 +148,22 @@ def test_system_ports_and_a_safe_forward_command():
     dut.GetInputPort("global_path").FixValue(context, -path + [0.0, 0.1])
     updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
     assert updated[0] == 0.0 and updated[1] > 0.0 and updated[2] == 1.0
+
+
+def test_creeping_into_an_obstacle_is_not_safe():
+    # 0.1 m/s for 0.5 s covers 5 cm, short of a wall 0.2 m beyond the bumper; the check
+    # still looks min_travel (0.3 m) ahead, so the creep is refused.
+    points = scan_points_body(_wall_scan(0.4))
+    assert not command_is_safe(np.array([0.1, 0.0]), np.zeros(2), points)
+    assert command_is_safe(np.array([0.1, 0.0]), np.zeros(2), points, SafetyConfig(min_travel=0.0))
+
+
+def test_recovery_keeps_its_turn_direction():
+    scan = _wall_scan(0.35)
+    goal_left = np.array([2.0, 0.5])
+    command, reason = safe_command(np.array([2.0, 0.0]), np.zeros(2), scan, goal_left)
+    assert reason == "turn" and command[1] > 0.0
+    command, reason = safe_command(
+        np.array([2.0, 0.0]), np.zeros(2), scan, goal_left, turn_direction=-1.0
+    )
+    assert reason == "turn" and command[1] < 0.0

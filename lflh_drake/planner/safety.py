@@ -15,10 +15,16 @@ import numpy as np
 from lflh_drake.dynamics import rollout
 from lflh_drake.robots import JACKAL, JackalConfig
 
+_MAX_HORIZON = 10.0  # s, bounds the rollout of a near-zero speed
+
 
 @dataclass(frozen=True)
 class SafetyConfig:
     horizon: float = 0.5  # s of rolled-out motion checked
+    # ... or longer, so that a slow command is checked over at least this much travel (m):
+    # otherwise creeping at a few cm/s always looks safe and the robot wedges itself
+    # against an obstacle.
+    min_travel: float = 0.3
     step: float = 0.05  # s between checked poses
     # m added to each side of the (already conservative) footprint; BARN's narrowest
     # gaps leave ~0.45 m, so more padding would stop the robot at every one of them.
@@ -68,7 +74,11 @@ def command_is_safe(
     robot: JackalConfig = JACKAL,
 ) -> bool:
     """Roll ``command`` forward from the current (v, omega) and test the footprint."""
-    steps = max(1, int(round(config.horizon / config.step)))
+    speed = abs(float(command[0]))
+    horizon = config.horizon
+    if speed > 1e-3:
+        horizon = max(horizon, min(config.min_travel / speed, _MAX_HORIZON))
+    steps = max(1, int(round(horizon / config.step)))
     start = np.array([0.0, 0.0, 0.0, velocity[0], velocity[1]])
     states = rollout(start, np.tile(command, (steps, 1)), config.step, robot, substeps=2)
     return not footprint_hits(scan_points_B, states[1:, :3], robot, config.padding).any()
