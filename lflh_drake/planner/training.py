@@ -1,7 +1,8 @@
 """Behaviour cloning of f_theta on a synthesized training set (LfLH Alg. 1, line 13).
 
 MSE between f_theta's action and the plan's first action, with mirror augmentation (every
-batch also holds its left-right mirror image) and Gaussian range noise. The held-out set
+batch also holds its left-right mirror image), Gaussian range noise and a random scaling
+of the echoes' ranges (``range_scale``). The held-out set
 is the last ``held_out_fraction`` of the plans (plans overlap in time, so samples of one
 plan never sit on both sides). ``PLANNER.pt.ckpt`` holds what ``--resume`` needs and
 ``PLANNER.csv`` the loss of every epoch.
@@ -40,6 +41,12 @@ class PlannerTrainingConfig:
     learning_rate: float = 1e-3
     held_out_fraction: float = 0.1
     range_noise_std: float = 0.03  # m
+    # Each training scan's echoes are brought closer by a factor drawn from this range.
+    # The clearance filter keeps every training obstacle >= 0.5 m from the plan (no scan
+    # reads below 0.53 m), while BARN's gaps put cylinders 0.2-0.4 m away: without it the
+    # planner crawled there. BARN worlds 0:300:30 (challenge): success 0.6 / score 0.27
+    # without, 0.7 / 0.34 with (0.4, 1.0).
+    range_scale: tuple[float, float] = (0.4, 1.0)
     seed: int = 0
 
 
@@ -63,8 +70,20 @@ def load_training_set(data_dir: str | os.PathLike) -> dict[str, np.ndarray]:
     return data
 
 
-def _loss(network, batch, config: PlannerConfig, noise_std: float, generator) -> torch.Tensor:
+def _loss(
+    network,
+    batch,
+    config: PlannerConfig,
+    noise_std: float,
+    generator,
+    range_scale: tuple[float, float] = (1.0, 1.0),
+) -> torch.Tensor:
     scans, goals, velocities, actions = batch
+    low, high = range_scale
+    if (low, high) != (1.0, 1.0):
+        # Echoes move closer; beams with no echo stay at max range.
+        factors = low + (high - low) * torch.rand((scans.shape[0], 1), generator=generator)
+        scans = torch.where(scans < config.range_max - 1e-6, scans * factors, scans)
     if noise_std > 0.0:
         scans = scans + noise_std * torch.randn(scans.shape, generator=generator)
     original = (scans, goals, velocities, actions)
@@ -136,6 +155,7 @@ def train_planner(
                 planner_config,
                 training.range_noise_std,
                 generator,
+                training.range_scale,
             )
             optimizer.zero_grad()
             loss.backward()
