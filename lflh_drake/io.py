@@ -72,3 +72,22 @@ def atomic_torch_save(path: str | os.PathLike, payload: Any) -> None:
 
     with atomic_open(path, "wb") as handle:
         torch.save(payload, handle)
+
+
+def load_torch_artefact(
+    path: str | os.PathLike, expected_format: str, kind: str, error: type[Exception]
+) -> dict:
+    """Load a ``torch.save``-d dict whose ``"format"`` is ``expected_format``; anything
+    else (no file, not torch, another kind of artefact) raises ``error`` naming the file."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{path}: no such {kind} file")
+    try:
+        payload = torch.load(path, weights_only=False, map_location="cpu")
+    except Exception as exception:  # torch raises many types for a foreign file
+        raise error(f"{path}: not a torch file ({exception})") from exception
+    if not isinstance(payload, dict) or payload.get("format") != expected_format:
+        raise error(f"{path}: not an lflh {kind} (expected format {expected_format})")
+    return payload

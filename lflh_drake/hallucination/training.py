@@ -36,8 +36,9 @@ from lflh_drake.hallucination.losses import (
     reconstruction_errors,
 )
 from lflh_drake.hallucination.model import HallucinationConfig, HallucinationEncoder
-from lflh_drake.io import atomic_torch_save
+from lflh_drake.io import atomic_torch_save, load_torch_artefact
 
+HALLUCINATOR_FORMAT = "lflh-hallucinator-v1"
 LOG_FIELDS = (
     "epoch",
     "split",
@@ -396,7 +397,7 @@ def save_hallucinator(
     atomic_torch_save(
         Path(path),
         {
-            "format": "lflh-hallucinator-v1",
+            "format": HALLUCINATOR_FORMAT,
             "model_config": encoder.config.to_dict(),
             "decoder_config": asdict(decoder_config),
             "state_dict": {k: v.float() for k, v in encoder.state_dict().items()},
@@ -416,15 +417,7 @@ class Hallucinator:
 
 def load_hallucinator(path: str | os.PathLike) -> Hallucinator:
     """Load a ``hallucinator.pt``; errors name the file and what is wrong."""
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such hallucinator file")
-    try:
-        payload = torch.load(path, weights_only=False, map_location="cpu")
-    except Exception as error:  # torch raises many types for a foreign file
-        raise CheckpointError(f"{path}: not a torch file ({error})") from error
-    if not isinstance(payload, dict) or payload.get("format") != "lflh-hallucinator-v1":
-        raise CheckpointError(f"{path}: not an lflh hallucinator (expected format v1)")
+    payload = load_torch_artefact(path, HALLUCINATOR_FORMAT, "hallucinator", CheckpointError)
     model_config = HallucinationConfig.from_dict(payload["model_config"])
     decoder_config = EgoPlannerConfig(**payload["decoder_config"])
     encoder = HallucinationEncoder(model_config).double()

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from lflh_drake.io import atomic_torch_save
+from lflh_drake.io import atomic_torch_save, load_torch_artefact
 from lflh_drake.robots import JACKAL
 
 PLANNER_FORMAT = "lflh-planner-v1"
@@ -103,15 +103,7 @@ def save_planner(path: str | os.PathLike, network: PlannerNetwork, provenance: d
 
 def load_planner(path: str | os.PathLike) -> tuple[PlannerNetwork, dict]:
     """Load a planner file; a file of another kind or architecture is a clear error."""
-    path = Path(path)
-    if not path.is_file():
-        raise PlannerFileError(f"{path}: no such planner file")
-    try:
-        payload = torch.load(path, weights_only=False, map_location="cpu")
-    except Exception as error:  # torch raises many types for a foreign file
-        raise PlannerFileError(f"{path}: not a torch file ({error})") from error
-    if not isinstance(payload, dict) or payload.get("format") != PLANNER_FORMAT:
-        raise PlannerFileError(f"{path}: not an lflh planner (expected format {PLANNER_FORMAT})")
+    payload = load_torch_artefact(path, PLANNER_FORMAT, "planner", PlannerFileError)
     network = PlannerNetwork(PlannerConfig.from_dict(payload["config"]))
     try:
         network.load_state_dict(payload["state_dict"])
