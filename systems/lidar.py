@@ -5,7 +5,7 @@ from __future__ import annotations
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem
 
-from lflh_drake.geometry import Obstacles2D, add_range_noise, cast_rays, sensor_pose
+from lflh_drake.geometry import Obstacles2D, add_range_noise, scan_from_pose
 from lflh_drake.robots import JACKAL, LidarConfig
 
 
@@ -55,7 +55,6 @@ class Lidar2D(LeafSystem):
         if not isinstance(obstacles, Obstacles2D):
             raise ValueError(f"obstacles must be an Obstacles2D, got {type(obstacles).__name__}")
         self._lidar = lidar
-        self._beam_angles = lidar.beam_angles
         self._pose_port = self.DeclareVectorInputPort("pose", 3)
         self._obstacles_port = self.DeclareAbstractInputPort(
             "obstacles", AbstractValue.Make(Obstacles2D.empty())
@@ -84,17 +83,7 @@ class Lidar2D(LeafSystem):
     def _calc_scan(self, context: Context, output: BasicVector) -> None:
         lidar = self._lidar
         obstacles = self._obstacles(context)
-        p_WS, yaw_WS = sensor_pose(self._pose_port.Eval(context), lidar.p_BS)
-        ranges = cast_rays(
-            p_WS,
-            yaw_WS,
-            self._beam_angles,
-            obstacles.centers,
-            obstacles.semi_axes,
-            obstacles.rotations,
-            range_min=lidar.range_min,
-            range_max=lidar.range_max,
-        )
+        ranges = scan_from_pose(self._pose_port.Eval(context), lidar, obstacles)
         if self._noise_port.HasValue(context):
             ranges = add_range_noise(ranges, self._noise_port.Eval(context), lidar)
         output.SetFromVector(ranges)
