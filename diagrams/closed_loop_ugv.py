@@ -27,7 +27,8 @@ that stops on collision, goal or timeout. Protocols (field notes, Sec. 2):
   set's goal tolerance (1.0 m for BARN), 100 s limit, score
   ``OT / clip(T, 2 OT, 8 OT)``.
 - ``"paper"``: start 1 m before the reference path's first cell, goal 0.3 m past its last
-  (``World.paper_start_goal``), the same tolerance, 50 s limit.
+  (``World.paper_start_goal``), success within ``PAPER_GOAL_TOLERANCE`` (0.5 m), 50 s
+  limit.
 
 In both, the traversal clock starts when the robot has moved 0.1 m from its start, and
 the time limit counts from there (a robot that does not move within the limit times out).
@@ -274,7 +275,7 @@ class EpisodeSettings:
     trial: int = 0
     protocol: str = "challenge"  # "challenge" | "paper"
     time_limit: float | None = None  # s; None: 100 (challenge) or 50 (paper)
-    goal_tolerance: float | None = None  # m; None: the world set's (1.0 m for BARN)
+    goal_tolerance: float | None = None  # m; None: the protocol's (see ``tolerance``)
     planner: str = "dwa"  # "dwa" | "lflh"
     weights: str | None = None  # LfLH planner: shipped name or file (default jackal-2.0)
     dwa_config: str = "fast"  # DWA preset
