@@ -26,9 +26,8 @@ from lflh_drake.navigation.dwa import (
     gather_obstacle_points,
 )
 from lflh_drake.planner.model import load_planner, planner_inputs
-from lflh_drake.planner.safety import safe_command
+from lflh_drake.planner.safety import DRIVE, decide, local_goal_on_path, scan_points_body
 from lflh_drake.robots import JACKAL
-from lflh_drake.systems.lflh_planner import local_goal_on_path
 from lflh_drake.worlds.barn import load_world_set
 
 
@@ -65,11 +64,17 @@ def main() -> None:
             hits = int(np.sum(scan < JACKAL.lidar.range_max))
 
             def lflh_step(state=state, scan=scan, path=path):
-                goal = local_goal_on_path(path, state[:3], 1.5)
-                with torch.no_grad():
-                    inputs = planner_inputs(scan[None], goal[None], state[None, 3:], network.config)
-                    proposed = network(inputs)[0].numpy().astype(float)
-                safe_command(proposed, state[3:], scan, goal)
+                points = scan_points_body(scan)
+                goal = local_goal_on_path(path, state[:3], 1.5, points)
+
+                def propose(goal=goal):
+                    with torch.no_grad():
+                        inputs = planner_inputs(
+                            scan[None], goal[None], state[None, 3:], network.config
+                        )
+                        return network(inputs)[0].numpy().astype(float)
+
+                decide(DRIVE, np.zeros(2), state[:3], state[3:], points, goal, propose)
 
             def dwa_call(state=state, scan=scan, path=path):
                 points = gather_obstacle_points(state[:3], scan, JACKAL.lidar, None, half_size)

@@ -89,3 +89,89 @@ def rollout(
             state = state + h * jackal_state_derivatives(midpoint, command, config)
         states.append(state)
     return np.stack(states)
+
+
+def held_velocity(
+    velocity: np.ndarray, command: np.ndarray, times: np.ndarray, config: JackalConfig = JACKAL
+) -> np.ndarray:
+    """Exact (v, omega) at ``times`` (s) while one command is held.
+
+    Each velocity's error to its clipped target shrinks at the acceleration limit while
+    it is larger than ``a_max * tau``, then decays exponentially with ``tau``.
+
+    Args:
+      velocity: (..., 2) initial (v, omega).
+      command: (..., 2) held (v_cmd, omega_cmd).
+      times: (..., T) times from the start (>= 0), broadcasting with the leading axes.
+    Returns:
+      (..., T, 2) velocities.
+    """
+    velocity = np.asarray(velocity, dtype=float)[..., None, :]
+    target = np.clip(
+        np.asarray(command, dtype=float), -config.velocity_limits, config.velocity_limits
+    )
+    target = target[..., None, :]
+    t = np.asarray(times, dtype=float)[..., None]
+    tau = config.tracking_time_constant
+    limit = config.acceleration_limits
+    error = target - velocity
+    magnitude = np.abs(error)
+    ramp_end = np.maximum(0.0, (magnitude - limit * tau) / limit)
+    ramping = magnitude - limit * t
+    decaying = np.minimum(magnitude, limit * tau) * np.exp(-np.maximum(t - ramp_end, 0.0) / tau)
+    remaining = np.where(t < ramp_end, ramping, decaying)
+    return target - np.sign(error) * remaining
+
+
+def held_command_rollout(
+    state: np.ndarray,
+    commands: np.ndarray,
+    horizons: np.ndarray,
+    num_poses: int,
+    config: JackalConfig = JACKAL,
+    samples_per_pose: int = 8,
+) -> np.ndarray:
+    """Roll each of K held commands forward over its own horizon, without a time loop.
+
+    The velocities are exact (:func:`held_velocity`); yaw and position are integrated by
+    the trapezoidal rule on ``samples_per_pose`` samples between returned poses. This is
+    the same model as :func:`rollout`, vectorised over time for the planners' checks.
+
+    Args:
+      state: (5,) initial state.
+      commands: (K, 2) held commands.
+      horizons: (K,) rollout length of each command (s, > 0).
+      num_poses: poses returned per command, evenly spaced in time up to its horizon.
+    Returns:
+      (K, num_poses, 5) states at ``horizon * (1..num_poses) / num_poses``.
+    """
+    state = np.asarray(state, dtype=float)
+    commands = np.asarray(commands, dtype=float)
+    _check_last_axis("state", state, STATE_SIZE)
+    _check_last_axis("commands", commands, COMMAND_SIZE)
+    horizons = np.broadcast_to(np.asarray(horizons, dtype=float), commands.shape[:1])
+    if num_poses < 1 or samples_per_pose < 1 or np.any(horizons <= 0.0):
+        raise ValueError(
+            "held_command_rollout needs num_poses, samples_per_pose >= 1, horizons > 0"
+        )
+    fractions = np.linspace(0.0, 1.0, num_poses * samples_per_pose + 1)
+    times = horizons[:, None] * fractions  # (K, S)
+    velocity = held_velocity(state[3:5], commands, times, config)  # (K, S, 2)
+    dt = np.diff(times, axis=1)[..., None]
+    yaw = state[2] + np.concatenate(
+        [
+            np.zeros((len(commands), 1)),
+            np.cumsum(0.5 * dt[..., 0] * (velocity[:, 1:, 1] + velocity[:, :-1, 1]), axis=1),
+        ],
+        axis=1,
+    )
+    planar = velocity[..., 0:1] * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
+    xy = state[:2] + np.concatenate(
+        [
+            np.zeros((len(commands), 1, 2)),
+            np.cumsum(0.5 * dt * (planar[:, 1:] + planar[:, :-1]), axis=1),
+        ],
+        axis=1,
+    )
+    states = np.concatenate([xy, yaw[..., None], velocity], axis=-1)
+    return states[:, samples_per_pose::samples_per_pose]

@@ -9,49 +9,40 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 
 from lflh_drake.models import resolve_model
 from lflh_drake.planner.model import PlannerNetwork, load_planner, planner_inputs
-from lflh_drake.planner.safety import SafetyConfig, safe_command
+from lflh_drake.planner.safety import (
+    SafetyConfig,
+    decide,
+    local_goal_on_path,
+    scan_points_body,
+)
 from lflh_drake.robots import JACKAL, JackalConfig
-
-
-def local_goal_on_path(path_W: np.ndarray, X_WB: np.ndarray, lookahead: float) -> np.ndarray:
-    """The first path point more than ``lookahead`` (m) from the robot, in the body frame
-    (the path's last point if none is that far)."""
-    offsets = np.asarray(path_W, dtype=float)[:, :2] - X_WB[:2]
-    distances = np.linalg.norm(offsets, axis=1)
-    # Start from the path point nearest the robot so points behind it are skipped.
-    nearest = int(np.argmin(distances))
-    beyond = np.nonzero(distances[nearest:] > lookahead)[0]
-    offset = offsets[nearest + beyond[0]] if beyond.size else offsets[-1]
-    cos_yaw, sin_yaw = np.cos(X_WB[2]), np.sin(X_WB[2])
-    return np.array(
-        [cos_yaw * offset[0] + sin_yaw * offset[1], -sin_yaw * offset[0] + cos_yaw * offset[1]]
-    )
 
 
 class LfLHPlanner(LeafSystem):
     """Queries f_theta at 25 Hz and guards it with an HLSD-style safety check.
 
-        .. pydrake_system::
+    .. pydrake_system::
 
-            name: LfLHPlanner
-            input_ports:
-            - scan
-            - state
-            - global_path
-            output_ports:
-            - command
+        name: LfLHPlanner
+        input_ports:
+        - scan
+        - state
+        - global_path
+        output_ports:
+        - command
 
-        Input ``scan``: 720 ranges (m; inf/NaN read as max range). Input ``state``:
-        (x, y, yaw, v, omega) of the robot. Input ``global_path``: abstract (N, 2) world-frame
-        path to the goal. Output ``command``: (v [m/s], omega [rad/s]), held between updates.
+    Input ``scan``: 720 ranges (m; inf/NaN read as max range). Input ``state``:
+    (x, y, yaw, v, omega) of the robot. Input ``global_path``: abstract (N, 2) world-frame
+    path to the goal. Output ``command``: (v [m/s], omega [rad/s]), held between updates.
 
-        Each update picks the local goal ``lookahead`` (1.5 m) ahead on the path; if the goal's
-        bearing is more than 60 deg off, turns in place until it is within 10 deg; otherwise
-        queries f_theta; then rolls the command forward with the plant's dynamics and tests
-        the footprint against the scan (:mod:`lflh_drake.planner.safety`), recovering by
-        slowing down, then turning in place (keeping the direction a recovery started with) or
-    backing up. Discrete state: (v_cmd, omega_cmd, turning-in-place flag, recovery turn
-    direction).
+    Each update picks the local goal ``lookahead`` (1.5 m) ahead on the path, pulled
+    back along it to the farthest point in sight; queries f_theta; rolls the command
+    forward with the plant's dynamics and tests the footprint against the scan; and
+    recovers from an unsafe command by slowing down, turning in place to face the goal
+    or backing up (:func:`lflh_drake.planner.safety.decide`). It also turns in place
+    when the goal's bearing is more than 60 deg off, until it is within 10 deg.
+    Discrete state: (v_cmd [m/s], omega_cmd [rad/s], mode (0 drive, 1 face the goal,
+    2 back up), x, y [m] where the current back-up began).
     """
 
     def __init__(
@@ -72,7 +63,7 @@ class LfLHPlanner(LeafSystem):
         self.DeclareVectorInputPort("scan", robot.lidar.num_beams)
         self.DeclareVectorInputPort("state", 5)
         self.DeclareAbstractInputPort("global_path", AbstractValue.Make(np.zeros((0, 2))))
-        state_index = self.DeclareDiscreteState(4)
+        state_index = self.DeclareDiscreteState(5)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period or 1.0 / robot.control_rate_hz, 0.0, self._update
         )
@@ -94,29 +85,36 @@ class LfLHPlanner(LeafSystem):
         state = self.get_input_port(1).Eval(context)
         path = self.get_input_port(2).Eval(context)
         memory = context.get_discrete_state_vector().CopyToVector()
-        turning, recovery_direction = memory[2] > 0.5, memory[3]
-        velocity = state[3:5]
         if len(path) == 0:
-            discrete_state.get_mutable_vector().SetFromVector(np.zeros(4))
+            discrete_state.get_mutable_vector().SetFromVector(np.zeros(5))
             return
-        goal_B = local_goal_on_path(path, state[:3], self._lookahead)
-        bearing = float(np.arctan2(goal_B[1], goal_B[0]))
-        limit = self._safety.turn_in_place_until if turning else self._safety.turn_in_place_above
-        turning = abs(bearing) > limit
-        if turning:
-            proposed = np.array([0.0, np.sign(bearing) * self._safety.recovery_turn_rate])
-        else:
+        points = scan_points_body(scan, self._robot)
+        sight = self._safety.goal_sight_half_width
+        goal_B = local_goal_on_path(
+            path, state[:3], self._lookahead, None if sight is None else points, sight or 0.0
+        )
+        velocity = state[3:5]
+
+        def propose() -> np.ndarray:
             with torch.no_grad():
                 inputs = planner_inputs(
                     scan[None], goal_B[None], velocity[None], self._network.config
                 )
-                proposed = self._network(inputs)[0].numpy().astype(float)
-        command, reason = safe_command(
-            proposed, velocity, scan, goal_B, self._safety, self._robot, recovery_direction
+                return self._network(inputs)[0].numpy().astype(float)
+
+        decision = decide(
+            int(round(memory[2])),
+            memory[3:5],
+            state[:3],
+            velocity,
+            points,
+            goal_B,
+            propose,
+            self._safety,
+            self._robot,
         )
-        recovery_direction = float(np.sign(command[1])) if reason == "turn" else 0.0
         discrete_state.get_mutable_vector().SetFromVector(
-            [command[0], command[1], float(turning), recovery_direction]
+            [*decision.command, float(decision.mode), *decision.backup_origin]
         )
 
     def _calc_command(self, context: Context, output: BasicVector) -> None:

@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from lflh_drake.dynamics import jackal_state_derivatives, rollout
+from lflh_drake.dynamics import (
+    held_command_rollout,
+    held_velocity,
+    jackal_state_derivatives,
+    rollout,
+)
 from lflh_drake.robots import JACKAL
 from lflh_drake.systems.jackal_plant import JackalPlant
 
@@ -85,6 +90,36 @@ def test_rollout_constant_command_gives_a_circle():
     centre = np.array([0.0, radius])
     np.testing.assert_allclose(np.linalg.norm(states[:, :2] - centre, axis=1), radius, rtol=1e-5)
     np.testing.assert_allclose(states[-1, 2], omega * 5.0, rtol=1e-9)
+
+
+def test_held_velocity_by_hand():
+    # 0 -> 1 m/s: the error (1 m/s) is at a_max * tau, so it decays exponentially at once.
+    # 0 -> 2 m/s: it ramps at 20 m/s^2 for 0.05 s (to 1 m/s), then decays.
+    # omega 0 -> 4 rad/s: ramps at 25 rad/s^2 until 1.25 rad/s short, at t = 0.11 s.
+    times = np.array([0.0, 0.05, 0.1, 0.11, 0.16])
+    one = held_velocity(np.zeros(2), np.array([1.0, 4.0]), times)
+    np.testing.assert_allclose(one[:, 0], 1.0 - np.exp(-times / 0.05))
+    np.testing.assert_allclose(one[:, 1], [0.0, 1.25, 2.5, 2.75, 4.0 - 1.25 * np.exp(-1.0)])
+    two = held_velocity(np.zeros(2), np.array([2.0, 0.0]), times)
+    np.testing.assert_allclose(two[:3, 0], [0.0, 1.0, 2.0 - np.exp(-1.0)])
+    # Beyond the limit the command is clipped, as by the plant.
+    far = held_velocity(np.array([2.0, 0.0]), np.array([5.0, 0.0]), times)
+    np.testing.assert_allclose(far[:, 0], 2.0)
+
+
+def test_held_command_rollout_matches_the_stepped_rollout():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        state = np.r_[
+            rng.normal(size=2), rng.uniform(-3, 3), rng.uniform(-2, 2), rng.uniform(-4, 4)
+        ]
+        commands = rng.uniform([-2.5, -5.0], [2.5, 5.0], size=(3, 2))
+        horizons = rng.uniform(0.1, 2.0, size=3)
+        fast = held_command_rollout(state, commands, horizons, num_poses=10)
+        for command, horizon, poses in zip(commands, horizons, fast, strict=True):
+            steps = np.tile(command, (400, 1))
+            stepped = rollout(state, steps, horizon / 400, substeps=4)[40::40]
+            np.testing.assert_allclose(poses, stepped, atol=2e-3)
 
 
 def test_simulated_velocities_stay_within_limits():

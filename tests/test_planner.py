@@ -14,14 +14,18 @@ from lflh_drake.planner.model import (
     save_planner,
 )
 from lflh_drake.planner.safety import (
+    BACK_UP,
+    DRIVE,
+    FACE_GOAL,
     SafetyConfig,
     command_is_safe,
+    decide,
     footprint_hits,
-    safe_command,
+    local_goal_on_path,
     scan_points_body,
 )
 from lflh_drake.robots import JACKAL
-from lflh_drake.systems.lflh_planner import LfLHPlanner, local_goal_on_path
+from lflh_drake.systems.lflh_planner import LfLHPlanner
 
 
 def _wall_scan(distance):
@@ -93,33 +97,82 @@ def test_footprint_hits_by_hand():
     np.testing.assert_array_equal(footprint_hits(point, poses, JACKAL, 0.05), [True, False])
 
 
+def _decide(mode, scan, goal_B, proposal, X_WB=(0.0, 0.0, 0.0), velocity=(0.0, 0.0), origin=None):
+    return decide(
+        mode,
+        np.zeros(2) if origin is None else origin,
+        np.asarray(X_WB, dtype=float),
+        np.asarray(velocity, dtype=float),
+        scan_points_body(scan),
+        np.asarray(goal_B, dtype=float),
+        lambda: np.asarray(proposal, dtype=float),
+    )
+
+
 def test_safety_check_stops_a_command_that_would_collide():
     scan = _wall_scan(0.6)  # wall 0.655 m ahead of the centre: 0.4 m beyond the bumper
     points = scan_points_body(scan)
     assert not command_is_safe(np.array([2.0, 0.0]), np.array([2.0, 0.0]), points)
     assert command_is_safe(np.array([0.0, 0.0]), np.array([0.0, 0.0]), points)
     # Slowing down is tried first: half speed still hits, a quarter keeps clear.
-    command, reason = safe_command(
-        np.array([2.0, 0.4]), np.array([0.0, 0.0]), scan, np.array([2.0, 0.5])
-    )
-    assert reason == "slow" and command[0] == pytest.approx(0.5) and command[1] == 0.4
+    decision = _decide(DRIVE, scan, [2.0, 0.5], [2.0, 0.4])
+    assert decision.reason == "slow" and decision.mode == DRIVE
+    np.testing.assert_allclose(decision.command, [0.5, 0.4])
     # 0.15 m beyond the bumper no speed is safe: turn in place toward the goal's side.
-    command, reason = safe_command(
-        np.array([2.0, 0.0]), np.array([0.0, 0.0]), _wall_scan(0.35), np.array([2.0, 0.5])
-    )
-    assert reason == "turn" and command[0] == 0.0 and command[1] > 0.0
+    decision = _decide(DRIVE, _wall_scan(0.35), [2.0, 0.5], [2.0, 0.0])
+    assert decision.reason == "turn" and decision.mode == FACE_GOAL
+    assert decision.command[0] == 0.0 and decision.command[1] > 0.0
     # Boxed in tightly: turning sweeps the corners into the wall, so it backs up.
-    tight = np.minimum(_wall_scan(0.25), np.full(720, 30.0))
-    command, reason = safe_command(
-        np.array([1.0, 0.0]), np.zeros(2), tight, np.array([2.0, 0.0]), SafetyConfig()
-    )
-    assert reason in ("backup", "stop") and command[0] <= 0.0
+    decision = _decide(DRIVE, _wall_scan(0.25), [2.0, 0.5], [1.0, 0.0], X_WB=np.array([1, 2, 0]))
+    assert decision.reason == "backup" and decision.mode == BACK_UP
+    assert decision.command[0] < 0.0
+    np.testing.assert_allclose(decision.backup_origin, [1.0, 2.0])
+
+
+def test_a_back_up_is_committed_to_then_faces_the_goal():
+    config = SafetyConfig()
+    free = np.full(720, 30.0)
+    # Backed up 0.1 m of 0.25: keeps backing up although f_theta's command is safe now.
+    decision = _decide(BACK_UP, free, [2.0, 1.0], [1.0, 0.0], X_WB=np.array([-0.1, 0, 0]))
+    assert decision.reason == "backup" and decision.command[0] == config.backup_speed
+    # Far enough: turns to face the goal (it is 27 deg to the left) ...
+    decision = _decide(BACK_UP, free, [2.0, 1.0], [1.0, 0.0], X_WB=np.array([-0.3, 0, 0]))
+    assert decision.reason == "turn" and decision.mode == FACE_GOAL and decision.command[1] > 0
+    # ... and once facing it, f_theta drives again.
+    decision = _decide(FACE_GOAL, free, [2.0, 0.1], [1.0, 0.0])
+    assert decision.reason == "planner" and decision.mode == DRIVE
+    np.testing.assert_allclose(decision.command, [1.0, 0.0])
+
+
+def test_goal_far_off_the_heading_turns_in_place_first():
+    decision = _decide(DRIVE, np.full(720, 30.0), [-1.0, -0.5], [1.0, 0.0])
+    assert decision.mode == FACE_GOAL and decision.command[0] == 0.0 and decision.command[1] < 0
 
 
 def test_local_goal_on_path_in_body_frame():
     path = np.stack([np.zeros(31), np.linspace(0.0, 3.0, 31)], axis=1)  # along +y
     goal = local_goal_on_path(path, np.array([0.0, 0.5, np.pi / 2]), 1.5)
     np.testing.assert_allclose(goal, [1.6, 0.0], atol=1e-9)  # first point beyond 1.5 m
+
+
+def test_local_goal_hidden_behind_an_obstacle_is_pulled_back_into_sight():
+    # The path runs 1 m ahead, then turns left; the goal 1.5 m away is at (1, 1.12).
+    ahead = np.stack([np.linspace(0.0, 1.0, 11), np.zeros(11)], axis=1)
+    left = np.stack([np.ones(15), np.linspace(0.1, 1.5, 15)], axis=1)
+    path = np.vstack([ahead, left])
+    X_WB = np.zeros(3)
+    np.testing.assert_allclose(local_goal_on_path(path, X_WB, 1.5), [1.0, 1.2], atol=1e-9)
+    # Hit points near (0.6, 0.5) block the lines to (1, 0.6) and beyond (the point
+    # (0.62, 0.45) is 0.067 m off the line to (1, 0.6)); the line to (1, 0.5) passes
+    # 0.125 m from it, outside the 0.1 m half width.
+    points = np.array([[0.6, 0.5], [0.62, 0.45], [0.58, 0.55]])
+    goal = local_goal_on_path(path, X_WB, 1.5, points, sight_half_width=0.1)
+    np.testing.assert_allclose(goal, [1.0, 0.5], atol=1e-9)
+    # A wall across the path at x = 0.25: the farthest point before it.
+    wall = np.stack([np.full(50, 0.25), np.linspace(-1.0, 1.0, 50)], axis=1)
+    np.testing.assert_allclose(local_goal_on_path(path, X_WB, 1.5, wall), [0.2, 0.0])
+    # Nothing in sight at all: the first point past the lookahead is kept.
+    np.testing.assert_allclose(local_goal_on_path(path, X_WB, 1.5, wall - [0.2, 0.0]), [1.0, 1.2])
 
 
 def test_system_ports_and_a_safe_forward_command():
@@ -147,7 +200,7 @@ def test_system_ports_and_a_safe_forward_command():
     dut.GetInputPort("scan").FixValue(context, np.full(720, 30.0))
     dut.GetInputPort("global_path").FixValue(context, -path + [0.0, 0.1])
     updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
-    assert updated[0] == 0.0 and updated[1] > 0.0 and updated[2] == 1.0
+    assert updated[0] == 0.0 and updated[1] > 0.0 and updated[2] == FACE_GOAL
 
 
 def test_creeping_into_an_obstacle_is_not_safe():
@@ -156,14 +209,3 @@ def test_creeping_into_an_obstacle_is_not_safe():
     points = scan_points_body(_wall_scan(0.4))
     assert not command_is_safe(np.array([0.1, 0.0]), np.zeros(2), points)
     assert command_is_safe(np.array([0.1, 0.0]), np.zeros(2), points, SafetyConfig(min_travel=0.0))
-
-
-def test_recovery_keeps_its_turn_direction():
-    scan = _wall_scan(0.35)
-    goal_left = np.array([2.0, 0.5])
-    command, reason = safe_command(np.array([2.0, 0.0]), np.zeros(2), scan, goal_left)
-    assert reason == "turn" and command[1] > 0.0
-    command, reason = safe_command(
-        np.array([2.0, 0.0]), np.zeros(2), scan, goal_left, turn_direction=-1.0
-    )
-    assert reason == "turn" and command[1] < 0.0

@@ -1,18 +1,19 @@
 """HLSD-style safety check and deployment logic of the learned planner.
 
 Before a command is sent, it is rolled forward over ``horizon`` seconds with the plant's
-own dynamics (:func:`lflh_drake.dynamics.rollout`) and the Jackal's footprint, padded,
+own dynamics (:func:`lflh_drake.dynamics.held_command_rollout`) and the Jackal's footprint, padded,
 is tested against the scan's hit points at every rolled-out pose. An unsafe command is
 replaced by a recovery: turn in place toward the local goal if that is safe, else back up.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from lflh_drake.dynamics import rollout
+from lflh_drake.dynamics import held_command_rollout
 from lflh_drake.robots import JACKAL, JackalConfig
 
 _MAX_HORIZON = 10.0  # s, bounds the rollout of a near-zero speed
@@ -33,8 +34,12 @@ class SafetyConfig:
     slow_down_factors: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1)
     recovery_turn_rate: float = 1.5  # rad/s when turning in place
     backup_speed: float = -0.2  # m/s
+    backup_distance: float = 0.25  # m reversed before the robot turns to the goal again
     turn_in_place_above: float = np.deg2rad(60.0)  # rad heading error to the local goal
     turn_in_place_until: float = np.deg2rad(10.0)  # rad
+    # The local goal is pulled back along the path until the straight line to it clears
+    # the scan's hit points by this much (m); None keeps the first point past lookahead.
+    goal_sight_half_width: float | None = 0.1
 
 
 def scan_points_body(scan: np.ndarray, robot: JackalConfig = JACKAL) -> np.ndarray:
@@ -46,6 +51,47 @@ def scan_points_body(scan: np.ndarray, robot: JackalConfig = JACKAL) -> np.ndarr
     ranges = scan[hit]
     p_BS = np.asarray(lidar.p_BS)
     return p_BS + ranges[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+
+def local_goal_on_path(
+    path_W: np.ndarray,
+    X_WB: np.ndarray,
+    lookahead: float,
+    scan_points_B: np.ndarray | None = None,
+    sight_half_width: float = 0.1,
+) -> np.ndarray:
+    """The local goal in the body frame B: the first path point more than ``lookahead``
+    (m) from the robot (the path's last point if none is that far).
+
+    With ``scan_points_B``, a goal hidden behind obstacles is pulled back along the path
+    to the farthest point up to it that the robot sees in a straight line, i.e. no hit
+    point lies within ``sight_half_width`` of the segment to it. Where the path bends
+    around a cylinder, the first point past ``lookahead`` is often behind it.
+    """
+    offsets = np.asarray(path_W, dtype=float)[:, :2] - X_WB[:2]
+    distances = np.linalg.norm(offsets, axis=1)
+    # Start from the path point nearest the robot so points behind it are skipped.
+    nearest = int(np.argmin(distances))
+    beyond = np.nonzero(distances[nearest:] > lookahead)[0]
+    last = nearest + beyond[0] if beyond.size else len(offsets) - 1
+    cos_yaw, sin_yaw = np.cos(X_WB[2]), np.sin(X_WB[2])
+    candidates = offsets[nearest : last + 1]
+    goals_B = np.stack(
+        [
+            cos_yaw * candidates[:, 0] + sin_yaw * candidates[:, 1],
+            -sin_yaw * candidates[:, 0] + cos_yaw * candidates[:, 1],
+        ],
+        axis=1,
+    )
+    if scan_points_B is None or len(scan_points_B) == 0:
+        return goals_B[-1]
+    lengths = np.linalg.norm(goals_B, axis=1)
+    directions = goals_B / np.maximum(lengths, 1e-9)[:, None]
+    along = scan_points_B @ directions.T  # (M, C)
+    across = np.abs(scan_points_B @ np.stack([-directions[:, 1], directions[:, 0]], axis=1).T)
+    blocked = ((along > 0.0) & (along < lengths) & (across < sight_half_width)).any(axis=0)
+    visible = np.flatnonzero(~blocked & (lengths > 1e-6))
+    return goals_B[visible[-1]] if visible.size else goals_B[-1]
 
 
 def footprint_hits(
@@ -66,6 +112,44 @@ def footprint_hits(
     return inside.any(axis=1)
 
 
+def check_horizons(commands: np.ndarray, config: SafetyConfig = SafetyConfig()) -> np.ndarray:  # noqa: B008
+    """(K,) rollout length of each command (s): ``horizon``, or long enough to cover
+    ``min_travel`` at the command's speed (at most ``_MAX_HORIZON``)."""
+    speed = np.abs(np.asarray(commands, dtype=float)[:, 0])
+    stretched = np.minimum(config.min_travel / np.maximum(speed, 1e-3), _MAX_HORIZON)
+    return np.where(speed > 1e-3, np.maximum(config.horizon, stretched), config.horizon)
+
+
+def commands_are_safe(
+    commands: np.ndarray,
+    velocity: np.ndarray,
+    scan_points_B: np.ndarray,
+    config: SafetyConfig = SafetyConfig(),  # noqa: B008
+    robot: JackalConfig = JACKAL,
+) -> np.ndarray:
+    """(K,) whether each held command, rolled forward from the current (v, omega) over
+    its :func:`check_horizons`, keeps the padded footprint clear of every scan point.
+
+    Every command is checked at the same number of poses (``horizon / step``), so a slow
+    command's longer horizon is checked with proportionally wider spacing in time but
+    no wider in distance.
+    """
+    commands = np.atleast_2d(np.asarray(commands, dtype=float))
+    num_poses = max(1, int(round(config.horizon / config.step)))
+    start = np.array([0.0, 0.0, 0.0, velocity[0], velocity[1]])
+    states = held_command_rollout(
+        start, commands, check_horizons(commands, config), num_poses, robot
+    )
+    poses = states[..., :3].reshape(-1, 3)
+    # Only points the footprint can reach matter; the rest cost time at every pose.
+    reach = np.max(np.hypot(poses[:, 0], poses[:, 1])) + np.hypot(*robot.footprint) / 2.0
+    points = scan_points_B[
+        np.hypot(scan_points_B[:, 0], scan_points_B[:, 1]) <= reach + config.padding
+    ]
+    hits = footprint_hits(points, poses, robot, config.padding).reshape(len(commands), num_poses)
+    return ~hits.any(axis=1)
+
+
 def command_is_safe(
     command: np.ndarray,
     velocity: np.ndarray,
@@ -74,41 +158,83 @@ def command_is_safe(
     robot: JackalConfig = JACKAL,
 ) -> bool:
     """Roll ``command`` forward from the current (v, omega) and test the footprint."""
-    speed = abs(float(command[0]))
-    horizon = config.horizon
-    if speed > 1e-3:
-        horizon = max(horizon, min(config.min_travel / speed, _MAX_HORIZON))
-    steps = max(1, int(round(horizon / config.step)))
-    start = np.array([0.0, 0.0, 0.0, velocity[0], velocity[1]])
-    states = rollout(start, np.tile(command, (steps, 1)), config.step, robot, substeps=2)
-    return not footprint_hits(scan_points_B, states[1:, :3], robot, config.padding).any()
+    return bool(commands_are_safe(command, velocity, scan_points_B, config, robot)[0])
 
 
-def safe_command(
-    proposed: np.ndarray,
+DRIVE, FACE_GOAL, BACK_UP = 0, 1, 2  # deployment modes, kept in the planner's state
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One control step of the deployed planner.
+
+    ``reason``: ``"planner"`` (f_theta's command), ``"slow"`` (f_theta's, slowed down),
+    ``"turn"`` (turning in place toward the local goal), ``"backup"`` or ``"stop"``.
+    """
+
+    command: np.ndarray
+    mode: int
+    reason: str
+    backup_origin: np.ndarray  # (x, y) in W where the current back-up began
+
+
+def decide(
+    mode: int,
+    backup_origin: np.ndarray,
+    X_WB: np.ndarray,
     velocity: np.ndarray,
-    scan: np.ndarray,
+    scan_points_B: np.ndarray,
     goal_B: np.ndarray,
+    propose: Callable[[], np.ndarray],
     config: SafetyConfig = SafetyConfig(),  # noqa: B008
     robot: JackalConfig = JACKAL,
-    turn_direction: float = 0.0,
-) -> tuple[np.ndarray, str]:
-    """The command to send and why: ``"planner"``, ``"slow"``, ``"turn"``, ``"backup"`` or
-    ``"stop"``."""
-    points = scan_points_body(scan, robot)
-    proposed = np.asarray(proposed, dtype=float)
-    for factor in config.slow_down_factors:
-        candidate = np.array([proposed[0] * factor, proposed[1]])
-        if command_is_safe(candidate, velocity, points, config, robot):
-            return candidate, "planner" if factor == 1.0 else "slow"
-    # A recovery keeps the direction it started with (``turn_direction``); flipping toward
-    # the goal's side at every step left the robot rocking in place.
-    if turn_direction == 0.0:
-        turn_direction = 1.0 if goal_B[1] >= 0.0 else -1.0
-    turn = np.array([0.0, np.sign(turn_direction) * config.recovery_turn_rate])
-    if command_is_safe(turn, velocity, points, config, robot):
-        return turn, "turn"
+) -> Decision:
+    """The deployment logic around f_theta, as a small state machine.
+
+    - ``DRIVE``: f_theta's command (``propose()``), tried at ``slow_down_factors`` of its
+      speed; the first that passes the safety check is sent. If none does, the robot
+      turns to face the local goal or, already facing it, backs up.
+    - ``FACE_GOAL`` (also entered when the goal's bearing exceeds ``turn_in_place_above``
+      and left below ``turn_in_place_until``): turn in place toward the goal; if the
+      turn is unsafe, back up.
+    - ``BACK_UP``: reverse at ``backup_speed`` until ``backup_distance`` from where it
+      began, then face the goal. If reversing is unsafe, turn if that is safe, else stop.
+
+    A recovery is committed to: a one-step back-up or turn frees nothing, and f_theta,
+    asked again at once, steers straight back into the obstacle it was stopped at.
+    """
+    bearing = float(np.arctan2(goal_B[1], goal_B[0]))
+    facing = abs(bearing) <= config.turn_in_place_until
+    turn = np.array([0.0, np.copysign(config.recovery_turn_rate, bearing)])
     backup = np.array([config.backup_speed, 0.0])
-    if command_is_safe(backup, velocity, points, config, robot):
-        return backup, "backup"
-    return np.zeros(2), "stop"
+    origin = np.asarray(backup_origin, dtype=float)
+
+    def safe(commands: np.ndarray) -> np.ndarray:
+        return commands_are_safe(commands, velocity, scan_points_B, config, robot)
+
+    if mode == DRIVE and abs(bearing) > config.turn_in_place_above:
+        mode = FACE_GOAL
+    if mode == FACE_GOAL and facing:
+        mode = DRIVE
+    if mode == BACK_UP and np.hypot(*(X_WB[:2] - origin)) >= config.backup_distance:
+        mode = DRIVE if facing else FACE_GOAL
+    if mode == DRIVE:
+        proposed = np.asarray(propose(), dtype=float)
+        factors = np.asarray(config.slow_down_factors, dtype=float)
+        slowed = np.stack([proposed[0] * factors, np.full_like(factors, proposed[1])], axis=1)
+        passing = np.flatnonzero(safe(slowed))
+        if passing.size:
+            reason = "planner" if factors[passing[0]] == 1.0 else "slow"
+            return Decision(slowed[passing[0]], DRIVE, reason, origin)
+        mode = BACK_UP if facing else FACE_GOAL
+        origin = np.asarray(X_WB[:2], dtype=float)
+    turn_safe, backup_safe = safe(np.stack([turn, backup]))
+    if mode == FACE_GOAL:
+        if turn_safe:
+            return Decision(turn, FACE_GOAL, "turn", origin)
+        mode, origin = BACK_UP, np.asarray(X_WB[:2], dtype=float)
+    if backup_safe:
+        return Decision(backup, BACK_UP, "backup", origin)
+    if turn_safe and not facing:
+        return Decision(turn, FACE_GOAL, "turn", origin)
+    return Decision(np.zeros(2), DRIVE, "stop", origin)
