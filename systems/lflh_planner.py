@@ -8,14 +8,18 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
 from lflh_drake.models import resolve_model
+from lflh_drake.navigation.costmap import OccupancyGrid
 from lflh_drake.planner.model import PlannerNetwork, load_planner, planner_inputs
 from lflh_drake.planner.safety import (
     SafetyConfig,
+    blind_points_body,
     decide,
     local_goal_on_path,
     scan_points_body,
 )
 from lflh_drake.robots import JACKAL, JackalConfig
+
+_COSTMAP_REACH = 1.0  # m: costmap cells farther than this cannot meet a checked footprint
 
 
 class LfLHPlanner(LeafSystem):
@@ -63,6 +67,9 @@ class LfLHPlanner(LeafSystem):
         self.DeclareVectorInputPort("scan", robot.lidar.num_beams)
         self.DeclareVectorInputPort("state", 5)
         self.DeclareAbstractInputPort("global_path", AbstractValue.Make(np.zeros((0, 2))))
+        self._costmap_port = self.DeclareAbstractInputPort(
+            "costmap", AbstractValue.Make(OccupancyGrid())
+        )
         state_index = self.DeclareDiscreteState(5)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period or 1.0 / robot.control_rate_hz, 0.0, self._update
@@ -94,6 +101,14 @@ class LfLHPlanner(LeafSystem):
             path, state[:3], self._lookahead, None if sight is None else points, sight or 0.0
         )
         velocity = state[3:5]
+        obstacles_B = points
+        if self._costmap_port.HasValue(context):
+            costmap = self._costmap_port.Eval(context)
+            if not isinstance(costmap, OccupancyGrid):
+                raise ValueError(f"costmap must be an OccupancyGrid, got {type(costmap).__name__}")
+            reach = _COSTMAP_REACH
+            nearby_W = costmap.occupied_points(state[:2] - reach, state[:2] + reach)
+            obstacles_B = np.vstack([points, blind_points_body(nearby_W, state[:3], self._robot)])
 
         def propose() -> np.ndarray:
             with torch.no_grad():
@@ -107,7 +122,7 @@ class LfLHPlanner(LeafSystem):
             memory[3:5],
             state[:3],
             velocity,
-            points,
+            obstacles_B,
             goal_B,
             propose,
             self._safety,

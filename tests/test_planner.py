@@ -18,6 +18,7 @@ from lflh_drake.planner.safety import (
     DRIVE,
     FACE_GOAL,
     SafetyConfig,
+    blind_points_body,
     command_is_safe,
     decide,
     footprint_hits,
@@ -209,3 +210,40 @@ def test_creeping_into_an_obstacle_is_not_safe():
     points = scan_points_body(_wall_scan(0.4))
     assert not command_is_safe(np.array([0.1, 0.0]), np.zeros(2), points)
     assert command_is_safe(np.array([0.1, 0.0]), np.zeros(2), points, SafetyConfig(min_travel=0.0))
+
+
+def test_costmap_cells_behind_the_lidar_stop_a_back_up():
+    from lflh_drake.navigation.costmap import OccupancyGrid
+
+    network = PlannerNetwork()
+    torch.nn.init.zeros_(network.layers[-1].weight)
+    with torch.no_grad():
+        network.layers[-1].bias.copy_(torch.tensor([0.5, 0.0]))  # f_theta drives ahead
+    dut = LfLHPlanner(network)
+    context = dut.CreateDefaultContext()
+    # Boxed in by a wall 0.25 m ahead, the goal straight ahead: the only way out is back.
+    dut.GetInputPort("scan").FixValue(context, _wall_scan(0.25))
+    dut.GetInputPort("state").FixValue(context, np.zeros(5))
+    path = np.stack([np.linspace(0, 5, 51), np.zeros(51)], axis=1)
+    dut.GetInputPort("global_path").FixValue(context, path)
+    updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    assert updated[0] < 0.0 and updated[2] == BACK_UP
+    # A cylinder 0.35 m behind the centre, out of the LiDAR's sight but in the costmap.
+    costmap = OccupancyGrid()
+    costmap.mark_occupied(np.array([[-0.35, 0.0]]))
+    dut.GetInputPort("costmap").FixValue(context, costmap)
+    updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    np.testing.assert_array_equal(updated[:2], [0.0, 0.0])
+    # The same cell ahead of the robot is the scan's business: the costmap adds nothing.
+    ahead = OccupancyGrid()
+    ahead.mark_occupied(np.array([[1.0, 0.0]]))
+    dut.GetInputPort("costmap").FixValue(context, ahead)
+    updated = dut.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    assert updated[0] < 0.0
+
+
+def test_blind_points_are_those_behind_the_field_of_view():
+    X_WB = np.array([1.0, 2.0, np.pi / 2])  # facing +y
+    points_W = np.array([[1.0, 1.6], [1.0, 2.5], [1.5, 2.0]])  # behind, ahead, to the right
+    blind = blind_points_body(points_W, X_WB)
+    np.testing.assert_allclose(blind, [[-0.4, 0.0]], atol=1e-12)

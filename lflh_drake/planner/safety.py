@@ -53,6 +53,29 @@ def scan_points_body(scan: np.ndarray, robot: JackalConfig = JACKAL) -> np.ndarr
     return p_BS + ranges[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
+def blind_points_body(
+    points_W: np.ndarray, X_WB: np.ndarray, robot: JackalConfig = JACKAL
+) -> np.ndarray:
+    """(K, 2) of ``points_W`` (e.g. a costmap's occupied cells) in the body frame B,
+    keeping only those the LiDAR cannot see: behind its field of view. A back-up or a
+    turn in place sweeps the rear corners through that sector, and what the robot saw
+    there on its way in is all it knows of it."""
+    points_W = np.asarray(points_W, dtype=float).reshape(-1, 2)
+    cos_yaw, sin_yaw = np.cos(X_WB[2]), np.sin(X_WB[2])
+    offsets = points_W - X_WB[:2]
+    points_B = np.stack(
+        [
+            cos_yaw * offsets[:, 0] + sin_yaw * offsets[:, 1],
+            -sin_yaw * offsets[:, 0] + cos_yaw * offsets[:, 1],
+        ],
+        axis=1,
+    )
+    from_sensor = points_B - np.asarray(robot.lidar.p_BS)
+    angles = np.arctan2(from_sensor[:, 1], from_sensor[:, 0])
+    blind = (angles < robot.lidar.angle_min) | (angles > robot.lidar.angle_max)
+    return points_B[blind]
+
+
 def local_goal_on_path(
     path_W: np.ndarray,
     X_WB: np.ndarray,
