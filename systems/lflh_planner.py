@@ -100,6 +100,13 @@ class LfLHPlanner(LeafSystem):
         goal_B = local_goal_on_path(
             path, state[:3], self._lookahead, None if sight is None else points, sight or 0.0
         )
+        tracking_goal_B = local_goal_on_path(
+            path,
+            state[:3],
+            self._safety.tracking_lookahead,
+            None if sight is None else points,
+            sight or 0.0,
+        )
         velocity = state[3:5]
         obstacles_B = points
         if self._costmap_port.HasValue(context):
@@ -127,6 +134,7 @@ class LfLHPlanner(LeafSystem):
             propose,
             self._safety,
             self._robot,
+            tracking_goal_B,
         )
         discrete_state.get_mutable_vector().SetFromVector(
             [*decision.command, float(decision.mode), *decision.backup_origin]

@@ -123,10 +123,15 @@ def test_safety_check_stops_a_command_that_would_collide():
     decision = _decide(DRIVE, _wall_scan(0.35), [2.0, 0.5], [2.0, 0.0])
     assert decision.reason == "turn" and decision.mode == FACE_GOAL
     assert decision.command[0] == 0.0 and decision.command[1] > 0.0
-    # Boxed in tightly: turning sweeps the corners into the wall, so it backs up.
-    decision = _decide(DRIVE, _wall_scan(0.25), [2.0, 0.5], [1.0, 0.0], X_WB=np.array([1, 2, 0]))
+    # Boxed in tightly: turning in place sweeps the corners into the wall, so the turn
+    # toward the goal is made on an arc backward ...
+    decision = _decide(DRIVE, _wall_scan(0.25), [2.0, 0.5], [1.0, 0.0])
+    assert decision.reason == "turn" and decision.mode == FACE_GOAL
+    assert decision.command[0] < 0.0 and decision.command[1] > 0.0
+    # ... and with the goal straight ahead it backs up.
+    decision = _decide(DRIVE, _wall_scan(0.25), [2.0, 0.0], [1.0, 0.0], X_WB=np.array([1, 2, 0]))
     assert decision.reason == "backup" and decision.mode == BACK_UP
-    assert decision.command[0] < 0.0
+    assert decision.command[0] < 0.0 and decision.command[1] == 0.0
     np.testing.assert_allclose(decision.backup_origin, [1.0, 2.0])
 
 

@@ -35,6 +35,15 @@ class SafetyConfig:
     recovery_turn_rate: float = 1.5  # rad/s when turning in place
     backup_speed: float = -0.2  # m/s
     backup_distance: float = 0.25  # m reversed before the robot turns to the goal again
+    # Where turning in place sweeps a corner into an obstacle, the turn toward the goal
+    # is tried on arcs backward, then forward, at this speed (m/s): a three-point turn.
+    recovery_arc_speed: float = 0.15
+    # When no slowed-down f_theta command is safe, track the global path itself at these
+    # speeds (m/s; pure pursuit of the path point ``tracking_lookahead`` m ahead) before
+    # recovering. The path keeps to the middle of gaps that f_theta's command, a few cm
+    # off, cannot thread with the footprint's few cm of margin. Empty: never.
+    tracking_speeds: tuple[float, ...] = (0.5, 0.25)
+    tracking_lookahead: float = 0.5  # m
     turn_in_place_above: float = np.deg2rad(60.0)  # rad heading error to the local goal
     turn_in_place_until: float = np.deg2rad(10.0)  # rad
     # The local goal is pulled back along the path until the straight line to it clears
@@ -184,6 +193,15 @@ def command_is_safe(
     return bool(commands_are_safe(command, velocity, scan_points_B, config, robot)[0])
 
 
+def pure_pursuit(goal_B: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+    """(S, 2) commands driving at ``speeds`` on the circular arc through the body origin,
+    tangent to the heading, that reaches ``goal_B``: curvature 2 y / d^2."""
+    distance_squared = max(float(goal_B @ goal_B), 1e-6)
+    curvature = 2.0 * float(goal_B[1]) / distance_squared
+    speeds = np.asarray(speeds, dtype=float)
+    return np.stack([speeds, speeds * curvature], axis=1)
+
+
 DRIVE, FACE_GOAL, BACK_UP = 0, 1, 2  # deployment modes, kept in the planner's state
 
 
@@ -192,6 +210,7 @@ class Decision:
     """One control step of the deployed planner.
 
     ``reason``: ``"planner"`` (f_theta's command), ``"slow"`` (f_theta's, slowed down),
+    ``"track"`` (following the global path),
     ``"turn"`` (turning in place toward the local goal), ``"backup"`` or ``"stop"``.
     """
 
@@ -211,15 +230,18 @@ def decide(
     propose: Callable[[], np.ndarray],
     config: SafetyConfig = SafetyConfig(),  # noqa: B008
     robot: JackalConfig = JACKAL,
+    tracking_goal_B: np.ndarray | None = None,
 ) -> Decision:
     """The deployment logic around f_theta, as a small state machine.
 
     - ``DRIVE``: f_theta's command (``propose()``), tried at ``slow_down_factors`` of its
-      speed; the first that passes the safety check is sent. If none does, the robot
-      turns to face the local goal or, already facing it, backs up.
+      speed; the first that passes the safety check is sent. If none does, pure pursuit
+      of ``tracking_goal_B`` (a path point close ahead) at ``tracking_speeds``; if that
+      is not safe either, the robot turns to face the local goal or, already facing
+      it, backs up.
     - ``FACE_GOAL`` (also entered when the goal's bearing exceeds ``turn_in_place_above``
-      and left below ``turn_in_place_until``): turn in place toward the goal; if the
-      turn is unsafe, back up.
+      and left below ``turn_in_place_until``): turn in place toward the goal, or where
+      that is unsafe on a short arc backward or forward; if none is safe, back up.
     - ``BACK_UP``: reverse at ``backup_speed`` until ``backup_distance`` from where it
       began, then face the goal. If reversing is unsafe, turn if that is safe, else stop.
 
@@ -228,7 +250,10 @@ def decide(
     """
     bearing = float(np.arctan2(goal_B[1], goal_B[0]))
     facing = abs(bearing) <= config.turn_in_place_until
-    turn = np.array([0.0, np.copysign(config.recovery_turn_rate, bearing)])
+    turn_rate = np.copysign(config.recovery_turn_rate, bearing)
+    turn = np.array([0.0, turn_rate])
+    reverse_arc = np.array([-config.recovery_arc_speed, turn_rate])
+    forward_arc = np.array([config.recovery_arc_speed, turn_rate])
     backup = np.array([config.backup_speed, 0.0])
     origin = np.asarray(backup_origin, dtype=float)
 
@@ -245,16 +270,23 @@ def decide(
         proposed = np.asarray(propose(), dtype=float)
         factors = np.asarray(config.slow_down_factors, dtype=float)
         slowed = np.stack([proposed[0] * factors, np.full_like(factors, proposed[1])], axis=1)
+        reasons = ["planner" if f == 1.0 else "slow" for f in factors]
+        if tracking_goal_B is not None and config.tracking_speeds:
+            speeds = np.asarray(config.tracking_speeds, dtype=float)
+            slowed = np.vstack([slowed, pure_pursuit(tracking_goal_B, speeds)])
+            reasons += ["track"] * len(speeds)
         passing = np.flatnonzero(safe(slowed))
         if passing.size:
-            reason = "planner" if factors[passing[0]] == 1.0 else "slow"
-            return Decision(slowed[passing[0]], DRIVE, reason, origin)
+            return Decision(slowed[passing[0]], DRIVE, reasons[passing[0]], origin)
         mode = BACK_UP if facing else FACE_GOAL
         origin = np.asarray(X_WB[:2], dtype=float)
-    turn_safe, backup_safe = safe(np.stack([turn, backup]))
+    turns = np.stack([turn, reverse_arc, forward_arc])
+    *turns_safe, backup_safe = safe(np.vstack([turns, backup]))
+    turn_safe = turns_safe[0]
     if mode == FACE_GOAL:
-        if turn_safe:
-            return Decision(turn, FACE_GOAL, "turn", origin)
+        for command, ok in zip(turns, turns_safe, strict=True):
+            if ok:
+                return Decision(command, FACE_GOAL, "turn", origin)
         mode, origin = BACK_UP, np.asarray(X_WB[:2], dtype=float)
     if backup_safe:
         return Decision(backup, BACK_UP, "backup", origin)
