@@ -23,6 +23,7 @@ from lflh_drake.planner.safety import (
     decide,
     footprint_hits,
     local_goal_on_path,
+    pure_pursuit,
     scan_points_body,
 )
 from lflh_drake.robots import JACKAL
@@ -252,3 +253,40 @@ def test_blind_points_are_those_behind_the_field_of_view():
     points_W = np.array([[1.0, 1.6], [1.0, 2.5], [1.5, 2.0]])  # behind, ahead, to the right
     blind = blind_points_body(points_W, X_WB)
     np.testing.assert_allclose(blind, [[-0.4, 0.0]], atol=1e-12)
+
+
+def test_pure_pursuit_by_hand():
+    # Goal (1, 1): the arc tangent to the heading through it has radius 1.
+    np.testing.assert_allclose(
+        pure_pursuit(np.array([1.0, 1.0]), [0.5, 0.25]), [[0.5, 0.5], [0.25, 0.25]]
+    )
+    np.testing.assert_allclose(pure_pursuit(np.array([2.0, 0.0]), [0.5]), [[0.5, 0.0]])
+
+
+def test_unsafe_f_theta_command_falls_back_to_tracking_the_path():
+    # A wall along the left side, 0.35 m off: f_theta's sharp left turn hits it at any
+    # speed; following the path straight ahead does not.
+    wall_left = np.stack([np.linspace(-0.5, 2.0, 60), np.full(60, 0.35)], axis=1)
+    decision = decide(
+        DRIVE,
+        np.zeros(2),
+        np.zeros(3),
+        np.zeros(2),
+        wall_left,
+        np.array([1.5, 0.0]),
+        lambda: np.array([1.0, 2.0]),
+        tracking_goal_B=np.array([0.5, 0.0]),
+    )
+    assert decision.reason == "track" and decision.mode == DRIVE
+    np.testing.assert_allclose(decision.command, [0.5, 0.0])
+    # Without a tracking goal the robot has to recover instead.
+    decision = decide(
+        DRIVE,
+        np.zeros(2),
+        np.zeros(3),
+        np.zeros(2),
+        wall_left,
+        np.array([1.5, 0.0]),
+        lambda: np.array([1.0, 2.0]),
+    )
+    assert decision.reason in ("backup", "turn")
