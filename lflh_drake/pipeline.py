@@ -108,7 +108,8 @@ def run_compare(args: argparse.Namespace) -> int:
         )
         rows.append((label, summary, folder))
     print(f"\nBARN challenge protocol, worlds {args.indices}, one trial each")
-    print(f"{'method':<16} {'success':>8} {'time (s)':>14} {'BARN score':>11}")
+    # Wall time of this invocation: runs resumed from an earlier one cost nothing here.
+    print(f"{'method':<16} {'success':>8} {'time (s)':>14} {'BARN score':>11} {'wall (min)':>11}")
     for label, summary, _ in rows:
         time_text = (
             "-"
@@ -117,7 +118,7 @@ def run_compare(args: argparse.Namespace) -> int:
         )
         print(
             f"{label:<16} {summary['success_rate']:>8.2f} {time_text:>14} "
-            f"{summary['barn_score']:>11.3f}"
+            f"{summary['barn_score']:>11.3f} {summary['wall_s'] / 60.0:>11.1f}"
         )
     from lflh_drake.reporting import load_result_sets, plot_per_world_times, save_figure
 

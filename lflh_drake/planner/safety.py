@@ -1,9 +1,25 @@
-"""HLSD-style safety check and deployment logic of the learned planner.
+"""Deployment logic of the learned planner: HLSD-style safety check and recoveries.
 
 Before a command is sent, it is rolled forward over ``horizon`` seconds with the plant's
-own dynamics (:func:`lflh_drake.dynamics.held_command_rollout`) and the Jackal's footprint, padded,
-is tested against the scan's hit points at every rolled-out pose. An unsafe command is
-replaced by a recovery: turn in place toward the local goal if that is safe, else back up.
+own dynamics (:func:`lflh_drake.dynamics.held_command_rollout`) and the Jackal's padded
+footprint is tested against the scan's hit points (and remembered obstacles behind the
+LiDAR, :func:`blind_points_body`) at every rolled-out pose. :func:`decide` wraps f_theta
+in a small state machine: slow down, track the global path, turn to face the local goal
+(in place or on a short arc) or back up. :func:`local_goal_on_path` keeps the local goal
+in sight.
+
+Measured on BARN (challenge protocol, shipped ``jackal-2.0``, one trial per world), each
+part added to the authors' deployment (turn in place / back up for one step):
+
+=====================================  =============================  ==================
+change                                 29 worlds where it timed out   worlds 0:300:5
+=====================================  =============================  ==================
+none (one-step recoveries)             success 0.03                   (0.70 on 0:300:30)
+local goal kept in sight               0.48                           -
++ committed recoveries (state machine)  0.66                           0.87, 2 collisions
++ costmap cells behind the LiDAR        -                              0.87, 0 collisions
++ arcs toward the goal, path tracking   14 of the 16 still failing     0.97, score 0.412
+=====================================  =============================  ==================
 """
 
 from __future__ import annotations
