@@ -19,6 +19,7 @@ local goal kept in sight               0.48                           -
 + committed recoveries (state machine)  0.66                           0.87, 2 collisions
 + costmap cells behind the LiDAR        -                              0.87, 0 collisions
 + arcs toward the goal, path tracking   14 of the 16 still failing     0.97, score 0.412
+arcs at 0.3 m/s instead of 0.15        -                              0.98, score 0.423
 =====================================  =============================  ==================
 """
 
@@ -53,7 +54,7 @@ class SafetyConfig:
     backup_distance: float = 0.25  # m reversed before the robot turns to the goal again
     # Where turning in place sweeps a corner into an obstacle, the turn toward the goal
     # is tried on arcs backward, then forward, at this speed (m/s): a three-point turn.
-    recovery_arc_speed: float = 0.15
+    recovery_arc_speed: float = 0.3
     # When no slowed-down f_theta command is safe, track the global path itself at these
     # speeds (m/s; pure pursuit of the path point ``tracking_lookahead`` m ahead) before
     # recovering. The path keeps to the middle of gaps that f_theta's command, a few cm
