@@ -61,6 +61,11 @@ class SafetyConfig:
     # off, cannot thread with the footprint's few cm of margin. Empty: never.
     tracking_speeds: tuple[float, ...] = (0.5, 0.25)
     tracking_lookahead: float = 0.5  # m
+    # f_theta's command counts as standing still below both (m/s, rad/s): then the robot
+    # tracks the path instead. Behaviour cloning can learn "keep the current velocity",
+    # and from rest the jackal-1.0 planner answers (0, 0) forever.
+    standstill_speed: float = 0.05
+    standstill_turn_rate: float = 0.1
     turn_in_place_above: float = np.deg2rad(60.0)  # rad heading error to the local goal
     turn_in_place_until: float = np.deg2rad(10.0)  # rad
     # The local goal is pulled back along the path until the straight line to it clears
@@ -252,7 +257,8 @@ def decide(
     """The deployment logic around f_theta, as a small state machine.
 
     - ``DRIVE``: f_theta's command (``propose()``), tried at ``slow_down_factors`` of its
-      speed; the first that passes the safety check is sent. If none does, pure pursuit
+      speed; the first that passes the safety check is sent (a command that stands
+      still counts as none). If none does, pure pursuit
       of ``tracking_goal_B`` (a path point close ahead) at ``tracking_speeds``; if that
       is not safe either, the robot turns to face the local goal or, already facing
       it, backs up.
@@ -286,13 +292,17 @@ def decide(
     if mode == DRIVE:
         proposed = np.asarray(propose(), dtype=float)
         factors = np.asarray(config.slow_down_factors, dtype=float)
+        if abs(proposed[0]) < config.standstill_speed and (
+            abs(proposed[1]) < config.standstill_turn_rate
+        ):
+            factors = factors[:0]
         slowed = np.stack([proposed[0] * factors, np.full_like(factors, proposed[1])], axis=1)
         reasons = ["planner" if f == 1.0 else "slow" for f in factors]
         if tracking_goal_B is not None and config.tracking_speeds:
             speeds = np.asarray(config.tracking_speeds, dtype=float)
             slowed = np.vstack([slowed, pure_pursuit(tracking_goal_B, speeds)])
             reasons += ["track"] * len(speeds)
-        passing = np.flatnonzero(safe(slowed))
+        passing = np.flatnonzero(safe(slowed)) if len(slowed) else slowed[:0, 0]
         if passing.size:
             return Decision(slowed[passing[0]], DRIVE, reasons[passing[0]], origin)
         mode = BACK_UP if facing else FACE_GOAL
