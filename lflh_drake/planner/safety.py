@@ -16,10 +16,13 @@ change                                 29 worlds where it timed out   worlds 0:3
 =====================================  =============================  ==================
 none (one-step recoveries)             success 0.03                   (0.70 on 0:300:30)
 local goal kept in sight               0.48                           -
-+ committed recoveries (state machine)  0.66                           0.87, 2 collisions
++ committed recoveries                 0.66                           0.87, 2 collisions
 + costmap cells behind the LiDAR        -                              0.87, 0 collisions
 + arcs toward the goal, path tracking   14 of the 16 still failing     0.97, score 0.412
 arcs at 0.3 m/s instead of 0.15        -                              0.98, score 0.423
+a standstill hands over to tracking    -                              (all 300: 0.997,
+                                                                      score 0.438, from
+                                                                      0.973, 0.418)
 =====================================  =============================  ==================
 """
 
