@@ -97,15 +97,9 @@ class LfLHPlanner(LeafSystem):
             return
         points = scan_points_body(scan, self._robot)
         sight = self._safety.goal_sight_half_width
-        goal_B = local_goal_on_path(
-            path, state[:3], self._lookahead, None if sight is None else points, sight or 0.0
-        )
+        goal_B = local_goal_on_path(path, state[:3], self._lookahead, points, sight)
         tracking_goal_B = local_goal_on_path(
-            path,
-            state[:3],
-            self._safety.tracking_lookahead,
-            None if sight is None else points,
-            sight or 0.0,
+            path, state[:3], self._safety.tracking_lookahead, points, sight
         )
         velocity = state[3:5]
         obstacles_B = points
@@ -113,8 +107,9 @@ class LfLHPlanner(LeafSystem):
             costmap = self._costmap_port.Eval(context)
             if not isinstance(costmap, OccupancyGrid):
                 raise ValueError(f"costmap must be an OccupancyGrid, got {type(costmap).__name__}")
-            reach = _COSTMAP_REACH
-            nearby_W = costmap.occupied_points(state[:2] - reach, state[:2] + reach)
+            nearby_W = costmap.occupied_points(
+                state[:2] - _COSTMAP_REACH, state[:2] + _COSTMAP_REACH
+            )
             obstacles_B = np.vstack([points, blind_points_body(nearby_W, state[:3], self._robot)])
 
         def propose() -> np.ndarray:

@@ -293,25 +293,21 @@ def test_unsafe_f_theta_command_falls_back_to_tracking_the_path():
 
 
 def test_a_standstill_from_f_theta_hands_over_to_path_tracking():
-    free = np.zeros((0, 2))
-    decide_free = dict(X_WB=np.zeros(3), velocity=np.zeros(2), scan_points_B=free)
-    decision = decide(
-        DRIVE,
-        np.zeros(2),
-        goal_B=np.array([1.5, 0.0]),
-        propose=lambda: np.array([0.0, 0.0]),
-        tracking_goal_B=np.array([0.5, 0.0]),
-        **decide_free,
-    )
-    assert decision.reason == "track"
-    np.testing.assert_allclose(decision.command, [0.5, 0.0])
-    # Turning in place is not standing still: f_theta's command is kept.
-    decision = decide(
-        DRIVE,
-        np.zeros(2),
-        goal_B=np.array([1.5, 0.0]),
-        propose=lambda: np.array([0.0, 1.0]),
-        tracking_goal_B=np.array([0.5, 0.0]),
-        **decide_free,
-    )
-    assert decision.reason == "planner"
+    # (0, 0) stands still and is replaced by tracking the path; turning in place is not
+    # standing still, so f_theta's command is kept.
+    for proposal, reason, command in (
+        ([0.0, 0.0], "track", [0.5, 0.0]),
+        ([0.0, 1.0], "planner", [0.0, 1.0]),
+    ):
+        decision = decide(
+            DRIVE,
+            np.zeros(2),
+            np.zeros(3),
+            np.zeros(2),
+            np.zeros((0, 2)),
+            np.array([1.5, 0.0]),
+            lambda proposal=proposal: np.array(proposal),
+            tracking_goal_B=np.array([0.5, 0.0]),
+        )
+        assert decision.reason == reason
+        np.testing.assert_allclose(decision.command, command)

@@ -87,6 +87,19 @@ def scan_points_body(scan: np.ndarray, robot: JackalConfig = JACKAL) -> np.ndarr
     return p_BS + ranges[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
+def _in_body_frame(points_W: np.ndarray, X_WB: np.ndarray) -> np.ndarray:
+    """(K, 2) world-frame points expressed in the body frame B: R_WB^T (p_W - p_WB)."""
+    offsets = np.asarray(points_W, dtype=float).reshape(-1, 2) - X_WB[:2]
+    cos_yaw, sin_yaw = np.cos(X_WB[2]), np.sin(X_WB[2])
+    return np.stack(
+        [
+            cos_yaw * offsets[:, 0] + sin_yaw * offsets[:, 1],
+            -sin_yaw * offsets[:, 0] + cos_yaw * offsets[:, 1],
+        ],
+        axis=1,
+    )
+
+
 def blind_points_body(
     points_W: np.ndarray, X_WB: np.ndarray, robot: JackalConfig = JACKAL
 ) -> np.ndarray:
@@ -94,16 +107,7 @@ def blind_points_body(
     keeping only those the LiDAR cannot see: behind its field of view. A back-up or a
     turn in place sweeps the rear corners through that sector, and what the robot saw
     there on its way in is all it knows of it."""
-    points_W = np.asarray(points_W, dtype=float).reshape(-1, 2)
-    cos_yaw, sin_yaw = np.cos(X_WB[2]), np.sin(X_WB[2])
-    offsets = points_W - X_WB[:2]
-    points_B = np.stack(
-        [
-            cos_yaw * offsets[:, 0] + sin_yaw * offsets[:, 1],
-            -sin_yaw * offsets[:, 0] + cos_yaw * offsets[:, 1],
-        ],
-        axis=1,
-    )
+    points_B = _in_body_frame(points_W, X_WB)
     from_sensor = points_B - np.asarray(robot.lidar.p_BS)
     angles = np.arctan2(from_sensor[:, 1], from_sensor[:, 0])
     blind = (angles < robot.lidar.angle_min) | (angles > robot.lidar.angle_max)
@@ -115,32 +119,25 @@ def local_goal_on_path(
     X_WB: np.ndarray,
     lookahead: float,
     scan_points_B: np.ndarray | None = None,
-    sight_half_width: float = 0.1,
+    sight_half_width: float | None = 0.1,
 ) -> np.ndarray:
     """The local goal in the body frame B: the first path point more than ``lookahead``
     (m) from the robot (the path's last point if none is that far).
 
     With ``scan_points_B``, a goal hidden behind obstacles is pulled back along the path
     to the farthest point up to it that the robot sees in a straight line, i.e. no hit
-    point lies within ``sight_half_width`` of the segment to it. Where the path bends
-    around a cylinder, the first point past ``lookahead`` is often behind it.
+    point lies within ``sight_half_width`` of the segment to it (None: no pulling back).
+    Where the path bends around a cylinder, the first point past ``lookahead`` is often
+    behind it.
     """
-    offsets = np.asarray(path_W, dtype=float)[:, :2] - X_WB[:2]
-    distances = np.linalg.norm(offsets, axis=1)
+    path_W = np.asarray(path_W, dtype=float)[:, :2]
+    distances = np.linalg.norm(path_W - X_WB[:2], axis=1)
     # Start from the path point nearest the robot so points behind it are skipped.
     nearest = int(np.argmin(distances))
     beyond = np.nonzero(distances[nearest:] > lookahead)[0]
-    last = nearest + beyond[0] if beyond.size else len(offsets) - 1
-    cos_yaw, sin_yaw = np.cos(X_WB[2]), np.sin(X_WB[2])
-    candidates = offsets[nearest : last + 1]
-    goals_B = np.stack(
-        [
-            cos_yaw * candidates[:, 0] + sin_yaw * candidates[:, 1],
-            -sin_yaw * candidates[:, 0] + cos_yaw * candidates[:, 1],
-        ],
-        axis=1,
-    )
-    if scan_points_B is None or len(scan_points_B) == 0:
+    last = nearest + beyond[0] if beyond.size else len(path_W) - 1
+    goals_B = _in_body_frame(path_W[nearest : last + 1], X_WB)
+    if scan_points_B is None or sight_half_width is None or len(scan_points_B) == 0:
         return goals_B[-1]
     lengths = np.linalg.norm(goals_B, axis=1)
     directions = goals_B / np.maximum(lengths, 1e-9)[:, None]
