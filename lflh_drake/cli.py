@@ -100,12 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
     show.set_defaults(func=_plans_show)
 
     from lflh_drake.evaluation import add_evaluate_parser
+    from lflh_drake.forests.commands import add_forests_parsers
     from lflh_drake.hallucination.commands import add_hallucinate_parser
     from lflh_drake.pipeline import add_pipeline_parsers
     from lflh_drake.planner.commands import add_planner_parsers
     from lflh_drake.worlds.commands import add_worlds_parser
 
     add_evaluate_parser(verbs)
+    add_forests_parsers(verbs)
     add_hallucinate_parser(verbs)
     add_pipeline_parsers(verbs)
     add_planner_parsers(verbs)
