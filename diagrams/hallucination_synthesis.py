@@ -21,6 +21,7 @@ import torch
 
 from lflh_drake.datasets import load_plans
 from lflh_drake.io import atomic_write_npz
+from lflh_drake.models.cards import file_sha256
 from lflh_drake.synthesis import SynthesisConfig, local_goal, synthesize_plan
 
 _MAX_OBSTACLES = 32  # slots stored per sample for inspection (10 + 5 fit)
@@ -107,7 +108,9 @@ def synthesize_training_set(
     out_path = out_dir / "training_set.npz"
     settings = config.to_dict() | {
         "plans": str(plans_path),
+        "plans_sha256": file_sha256(plans_path),
         "hallucinator": str(hallucinator_path),
+        "hallucinator_sha256": file_sha256(hallucinator_path),  # its card records the same
         "seed": seed,
         "plans_used": len(plans),
         "sets_kept": len(results),

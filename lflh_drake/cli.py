@@ -7,6 +7,7 @@ can fix (bad files, bad options) end in a one-line message and exit status 2.
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 import time
 from collections.abc import Sequence
@@ -102,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     from lflh_drake.evaluation import add_evaluate_parser
     from lflh_drake.forests.commands import add_forests_parsers
     from lflh_drake.hallucination.commands import add_hallucinate_parser
+    from lflh_drake.models.commands import add_models_parser
     from lflh_drake.pipeline import add_pipeline_parsers
     from lflh_drake.planner.commands import add_planner_parsers
     from lflh_drake.worlds.commands import add_worlds_parser
@@ -109,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_evaluate_parser(verbs)
     add_forests_parsers(verbs)
     add_hallucinate_parser(verbs)
+    add_models_parser(verbs)
     add_pipeline_parsers(verbs)
     add_planner_parsers(verbs)
     add_worlds_parser(verbs)
@@ -119,7 +122,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from lflh_drake.datasets import PlanFileError
     from lflh_drake.worlds.barn import WorldFileError
 
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.command = shlex.join(["lflh", *argv])  # recorded in the cards of trained models
     try:
         return args.func(args)
     except (

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from lflh_drake.models import resolve_model
+from lflh_drake.models.cards import card_path
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -40,8 +41,10 @@ def _train(args: argparse.Namespace) -> int:
         training,
         resume=args.resume,
         progress=not args.quiet,
+        command=args.command,
     )
     print(f"wrote {out}")
+    print(f"wrote {card_path(out)}")
     print(f"wrote {Path(args.out) / 'log.csv'}")
     if not args.no_plot:
         from lflh_drake.datasets import load_plans
@@ -93,7 +96,9 @@ def add_hallucinate_parser(verbs: argparse._SubParsersAction) -> argparse.Argume
     parser = verbs.add_parser("hallucinate", help="learn the hallucination function g_psi")
     sub = parser.add_subparsers(dest="hallucinate_verb", required=True, metavar="VERB")
 
-    train = sub.add_parser("train", help="train g_psi on plans.npz -> DIR/hallucinator.pt")
+    train = sub.add_parser(
+        "train", help="train g_psi on plans.npz -> DIR/hallucinator.pt + card DIR/hallucinator.json"
+    )
     train.add_argument("--plans", required=True, help="plans.npz from lflh collect")
     train.add_argument("--out", required=True, help="output folder")
     train.add_argument("--epochs", type=int, default=60)

@@ -11,15 +11,17 @@ Artefacts in the output folder:
   epoch, shuffling order, random states), written atomically every ``checkpoint_every``
   steps and at the end of every epoch;
 - ``log.csv``: one row per epoch and split with every loss term and the failed solves;
-- ``hallucinator.pt``: the trained g_psi with its configurations and provenance.
+- ``hallucinator.pt``: the trained g_psi with its configurations and provenance;
+- ``hallucinator.json``: its model card (:mod:`lflh_drake.models.cards`), rewritten by a
+  resumed training.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import os
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -37,6 +39,7 @@ from lflh_drake.hallucination.losses import (
 )
 from lflh_drake.hallucination.model import HallucinationConfig, HallucinationEncoder
 from lflh_drake.io import atomic_torch_save, load_torch_artefact
+from lflh_drake.models.cards import file_sha256, loss_curve, new_session, write_model_card
 
 HALLUCINATOR_FORMAT = "lflh-hallucinator-v1"
 LOG_FIELDS = (
@@ -184,14 +187,6 @@ def hallucination_losses(
     )
 
 
-def file_digest(path: str | os.PathLike) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for chunk in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 def _run_signature(
     plans_digest: str,
     model: HallucinationConfig,
@@ -257,12 +252,15 @@ def train_hallucinator(
     training: TrainingConfig | None = None,
     resume: bool = False,
     progress: bool = True,
+    command: str | None = None,
 ) -> Path:
     """Train g_psi on a ``plans.npz``; returns the path of ``hallucinator.pt``.
 
     With ``resume``, continues from ``out_dir/checkpoint.pt`` if it exists; a checkpoint of
     another configuration or plans file is refused with a :class:`CheckpointError`.
+    ``command`` is the command line recorded in the model card (default: this process's).
     """
+    started = time.perf_counter()
     model_config = model_config or HallucinationConfig()
     decoder_config = decoder_config or HALLUCINATION_DECODER
     training = training or TrainingConfig()
@@ -279,7 +277,7 @@ def train_hallucinator(
             f"{plans_path}: plans have {plans.shape[1]} points, the model expects "
             f"{model_config.plan_length}"
         )
-    signature = _run_signature(file_digest(plans_path), model_config, decoder_config, training)
+    signature = _run_signature(file_sha256(plans_path), model_config, decoder_config, training)
 
     torch.manual_seed(training.seed)
     encoder = HallucinationEncoder(model_config).double()
@@ -287,6 +285,7 @@ def train_hallucinator(
     generator = torch.Generator().manual_seed(training.seed)
     shuffle_rng = np.random.default_rng(training.seed)
     epoch, step_in_epoch, order = 0, 0, None
+    earlier_sessions: list[dict] = []
     if resume and checkpoint_path.exists():
         state = torch.load(checkpoint_path, weights_only=False)
         if state["signature"] != signature:
@@ -300,6 +299,7 @@ def train_hallucinator(
         generator.set_state(state["generator"])
         shuffle_rng.bit_generator.state = state["shuffle_rng"]
         epoch, step_in_epoch, order = state["epoch"], state["step_in_epoch"], state["order"]
+        earlier_sessions = state.get("sessions", [])
     elif log_path.exists():
         log_path.unlink()  # a fresh run starts a fresh log
 
@@ -308,6 +308,14 @@ def train_hallucinator(
     all_data = PlanTensors.from_plans(plans)
     train_data, held_out_data = all_data.subset(train_index), all_data.subset(held_out_index)
     steps_per_epoch = int(np.ceil(len(train_data) / training.batch_size))
+    session = new_session(command, epoch)
+
+    def sessions_so_far(next_epoch: int) -> list[dict]:
+        session.update(
+            epochs=[session["epochs"][0], next_epoch],
+            wall_time_s=time.perf_counter() - started,
+        )
+        return [*earlier_sessions, session]
 
     def save_checkpoint(next_epoch: int, next_step: int, next_order) -> None:
         atomic_torch_save(
@@ -321,6 +329,7 @@ def train_hallucinator(
                 "epoch": next_epoch,
                 "step_in_epoch": next_step,
                 "order": next_order,
+                "sessions": sessions_so_far(next_epoch),
             },
         )
 
@@ -385,7 +394,47 @@ def train_hallucinator(
             "held_out_plans": len(held_out_data),
         },
     )
+    write_model_card(
+        out_path,
+        "hallucinator",
+        sessions=sessions_so_far(epoch),
+        data={"plans": {"path": str(plans_path), "sha256": signature["plans_sha256"]}},
+        settings={
+            "training": asdict(training),
+            "model": model_config.to_dict(),
+            "decoder": asdict(decoder_config),
+            "train_plans": len(train_data),
+            "held_out_plans": len(held_out_data),
+        },
+        upstream={"plans": dataset.settings},
+        loss=_loss_curve(log_path),
+    )
     return out_path
+
+
+def _loss_curve(log_path: Path) -> dict:
+    """The card's ``loss_curve``: first and last ``log.csv`` rows of each split."""
+    with open(log_path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    counts = ("failed_solves", "samples")
+    by_split = {
+        split: [
+            {
+                key: (int if key in counts else float)(row[key])
+                for key in LOG_FIELDS
+                if key not in ("epoch", "split")
+            }
+            for row in rows
+            if row["split"] == split
+        ]
+        for split in ("train", "held_out")
+    }
+    return loss_curve(
+        log_path.name,
+        "Eqn. (1) per plan: loss = reconstruction + weighted prior and collision terms",
+        by_split["train"],
+        by_split["held_out"],
+    )
 
 
 def save_hallucinator(

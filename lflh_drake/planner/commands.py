@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from lflh_drake.models import resolve_model
+from lflh_drake.models.cards import card_path
 
 
 def _synthesize(args: argparse.Namespace) -> int:
@@ -33,8 +34,10 @@ def _planner_train(args: argparse.Namespace) -> int:
         PlannerTrainingConfig(epochs=args.epochs, seed=args.seed),
         resume=args.resume,
         progress=not args.quiet,
+        command=args.command,
     )
     print(f"wrote {out}")
+    print(f"wrote {card_path(out)}")
     return 0
 
 
@@ -57,7 +60,7 @@ def add_planner_parsers(verbs: argparse._SubParsersAction) -> None:
     sub = planner.add_subparsers(dest="planner_verb", required=True, metavar="VERB")
     train = sub.add_parser("train", help="behaviour cloning on DIR/training_set.npz")
     train.add_argument("--data", required=True, help="folder written by lflh synthesize")
-    train.add_argument("--out", required=True, help="PLANNER.pt")
+    train.add_argument("--out", required=True, help="PLANNER.pt (card PLANNER.json beside)")
     train.add_argument("--epochs", type=int, default=30)
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--resume", action="store_true")

@@ -4,14 +4,17 @@ MSE between f_theta's action and the plan's first action, with mirror augmentati
 batch also holds its left-right mirror image), Gaussian range noise and a random scaling
 of the echoes' ranges (``range_scale``). The held-out set
 is the last ``held_out_fraction`` of the plans (plans overlap in time, so samples of one
-plan never sit on both sides). ``PLANNER.pt.ckpt`` holds what ``--resume`` needs and
-``PLANNER.csv`` the loss of every epoch.
+plan never sit on both sides). ``PLANNER.pt.ckpt`` holds what ``--resume`` needs,
+``PLANNER.csv`` the loss of every epoch and ``PLANNER.json`` the model card
+(:mod:`lflh_drake.models.cards`), rewritten by a resumed training.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import os
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -19,6 +22,13 @@ import numpy as np
 import torch
 
 from lflh_drake.io import atomic_torch_save
+from lflh_drake.models.cards import (
+    data_record,
+    loss_curve,
+    new_session,
+    upstream_card,
+    write_model_card,
+)
 from lflh_drake.planner.model import (
     PlannerConfig,
     PlannerNetwork,
@@ -59,6 +69,8 @@ def load_training_set(data_dir: str | os.PathLike) -> dict[str, np.ndarray]:
         if missing:
             raise TrainingSetError(f"{path}: missing key(s) {missing}")
         data = {k: np.asarray(archive[k]) for k in (*TRAINING_SET_KEYS, "range_max")}
+        if "settings" in archive.files:  # JSON of lflh synthesize's settings
+            data["settings"] = np.asarray(archive["settings"])
     count = data["scans"].shape[0]
     expected = {"scans": (count, 720), "local_goals": (count, 2), "velocities": (count, 2)}
     expected |= {"actions": (count, 2), "plan_index": (count,)}
@@ -102,8 +114,16 @@ def train_planner(
     planner_config: PlannerConfig | None = None,
     resume: bool = False,
     progress: bool = True,
+    command: str | None = None,
 ) -> Path:
+    """Behaviour cloning on ``data_dir/training_set.npz``; writes ``out_path``, its log
+    ``.csv``, checkpoint ``.ckpt`` and card ``.json``; returns ``out_path``.
+
+    ``command`` is the command line recorded in the card (default: this process's).
+    """
+    started = time.perf_counter()
     training = training or PlannerTrainingConfig()
+    training_set_record = data_record(Path(data_dir) / "training_set.npz")
     data = load_training_set(data_dir)
     planner_config = planner_config or PlannerConfig(range_max=float(data["range_max"]))
     out_path = Path(out_path)
@@ -124,6 +144,7 @@ def train_planner(
     signature = {"training": asdict(training), "config": planner_config.to_dict()}
     signature["training"].pop("epochs")
     epoch = 0
+    earlier_sessions: list[dict] = []
     if resume and checkpoint_path.exists():
         state = torch.load(checkpoint_path, weights_only=False)
         if state["signature"] != signature:
@@ -134,8 +155,16 @@ def train_planner(
         optimizer.load_state_dict(state["optimizer"])
         generator.set_state(state["generator"])
         epoch = state["epoch"]
+        earlier_sessions = state.get("sessions", [])
     elif log_path.exists():
         log_path.unlink()
+    session = new_session(command, epoch)
+
+    def sessions_so_far() -> list[dict]:
+        session.update(
+            epochs=[session["epochs"][0], epoch], wall_time_s=time.perf_counter() - started
+        )
+        return [*earlier_sessions, session]
 
     count = train[0].shape[0]
     bar = None
@@ -179,6 +208,7 @@ def train_planner(
                 "optimizer": optimizer.state_dict(),
                 "generator": generator.get_state(),
                 "epoch": epoch,
+                "sessions": sessions_so_far(),
             },
         )
         if bar is not None:
@@ -191,4 +221,39 @@ def train_planner(
         network,
         {"data": str(data_dir), "training": asdict(training), "samples": int(count)},
     )
+    write_model_card(
+        out_path,
+        "planner",
+        sessions=sessions_so_far(),
+        data={"training_set": training_set_record},
+        settings={
+            "training": asdict(training),
+            "model": planner_config.to_dict(),
+            "train_samples": int(count),
+            "held_out_samples": int(test[0].shape[0]),
+        },
+        upstream=_upstream(data.get("settings")),
+        loss=_loss_curve(log_path),
+    )
     return out_path
+
+
+def _upstream(settings_json: np.ndarray | None) -> dict:
+    """The training set's settings and the card of the hallucinator that rendered it."""
+    settings = json.loads(str(settings_json)) if settings_json is not None else None
+    hallucinator = None
+    if settings is not None and "hallucinator" in settings:
+        hallucinator = upstream_card(settings["hallucinator"], settings.get("hallucinator_sha256"))
+    return {"training_set": settings, "hallucinator": hallucinator}
+
+
+def _loss_curve(log_path: Path) -> dict:
+    """The card's ``loss_curve``: first and last rows of ``PLANNER.csv``."""
+    with open(log_path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    return loss_curve(
+        log_path.name,
+        "MSE of (v, omega) over the robot's limits; train with augmentation, held-out without",
+        [{"loss": float(row["train_loss"])} for row in rows],
+        [{"loss": float(row["held_out_loss"])} for row in rows],
+    )

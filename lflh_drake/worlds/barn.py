@@ -1,8 +1,11 @@
 """BARN world sets: the schema, validation, loading, saving and per-world views.
 
-A world set is an ``.npz`` with the keys below (``cspace`` and ``metrics`` optional);
-``lflh_drake/worlds/data/barn_worlds.npz`` holds the 300 BARN worlds (Perille et al. 2020)
-in the BARN Challenge's index order.
+A world set is an ``.npz`` with the keys below (``cspace`` and ``metrics`` optional).
+Two are bundled, loaded by name (:data:`BUNDLED_WORLD_SETS`): ``"barn"``,
+``lflh_drake/worlds/data/barn_worlds.npz``, the 300 BARN worlds (Perille et al. 2020) in the
+BARN Challenge's index order, for reporting; and ``"tuning"``, ``tuning_worlds.npz``, 96
+worlds from :func:`lflh_drake.worlds.generator.generate_world_grid`
+(:data:`~lflh_drake.worlds.generator.TUNING_COMMAND`), on which settings are chosen.
 
 ======================  ==================  ===============================================
 key                     shape, dtype        meaning
@@ -36,7 +39,7 @@ import math
 import operator
 import os
 import zipfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -74,7 +77,11 @@ METRIC_NAMES = (
     "tortuosity",
 )
 
-BUNDLED_WORLDS_NAME = "barn_worlds.npz"
+# Names accepted wherever a world-set file is: "barn" reports, "tuning" tunes.
+BUNDLED_WORLD_SETS = {"barn": "barn_worlds.npz", "tuning": "tuning_worlds.npz"}
+# The leading bytes by which numpy.load tells an .npz (a zip) and an .npy from a pickle.
+_ZIP_MAGICS = (b"PK\x03\x04", b"PK\x05\x06")
+_NPY_MAGIC = b"\x93NUMPY"
 
 
 class WorldFileError(ValueError):
@@ -409,31 +416,40 @@ class WorldSet:
 
 
 @contextlib.contextmanager
-def _bundled_worlds_path() -> Iterator[Path]:
-    resource = importlib.resources.files("lflh_drake.worlds") / "data" / BUNDLED_WORLDS_NAME
+def _bundled_worlds_path(name: str) -> Iterator[Path]:
+    resource = importlib.resources.files("lflh_drake.worlds") / "data" / BUNDLED_WORLD_SETS[name]
     with importlib.resources.as_file(resource) as path:
         yield path
 
 
 def load_world_set(path: str | os.PathLike | None = None) -> WorldSet:
-    """Read and validate a world set; ``None`` loads the bundled 300 BARN worlds.
+    """Read and validate a world set: a file, or a bundled set by name (``"barn"``,
+    ``"tuning"``; names win over files of that name); ``None`` is ``"barn"``.
 
-    Errors (missing file, unreadable archive, any key off the schema) raise
+    Errors (missing file, a file that is not an ``.npz``, any key off the schema) raise
     :class:`WorldFileError` naming the file and the key.
     """
-    if path is None:
-        with _bundled_worlds_path() as bundled:
+    if path is None or str(path) in BUNDLED_WORLD_SETS:
+        with _bundled_worlds_path("barn" if path is None else str(path)) as bundled:
             return load_world_set(bundled)
     path = Path(path)
     if not path.is_file():
-        raise WorldFileError(f"{path}: no such worlds file")
+        raise WorldFileError(
+            f"{path}: no such worlds file (or name one of {sorted(BUNDLED_WORLD_SETS)})"
+        )
+    # Checked first: numpy reads anything but these as a pickle and blames allow_pickle.
+    with open(path, "rb") as handle:
+        magic = handle.read(len(_NPY_MAGIC))
+    if not magic.startswith(_ZIP_MAGICS):
+        what = "a single .npy array" if magic == _NPY_MAGIC else "not an .npz archive"
+        raise WorldFileError(
+            f"{path}: {what}; expected an .npz world set (as lflh worlds generate writes)"
+        )
     unreadable = (OSError, ValueError, EOFError, zipfile.BadZipFile)
     try:
         archive = np.load(path, allow_pickle=False)
     except unreadable as error:
         raise WorldFileError(f"{path}: not a readable .npz world set ({error})") from error
-    if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise WorldFileError(f"{path}: holds a single array, expected a .npz world set")
     with archive:
         try:
             # Absent keys pass as None, so validation reports them all by name.
@@ -441,6 +457,52 @@ def load_world_set(path: str | os.PathLike | None = None) -> WorldSet:
         except unreadable as error:  # e.g. an object array, refused without pickle
             raise WorldFileError(f"{path}: a key could not be read ({error})") from error
     return WorldSet(**arrays, source=str(path))
+
+
+def concatenate_world_sets(world_sets: Sequence[WorldSet], source: str) -> WorldSet:
+    """One set of the worlds of ``world_sets`` in order; they must share the task (start,
+    goal, tolerance) and cylinder radius, and all have or all lack ``cspace``/``metrics``."""
+    if not world_sets:
+        raise ValueError("concatenate_world_sets needs at least one world set")
+    first = world_sets[0]
+    for other in world_sets[1:]:
+        for key in ("start", "goal", "goal_tolerance", "cylinder_radius"):
+            if not np.array_equal(getattr(other, key), getattr(first, key)):
+                raise WorldFileError(f"{other.source}: key '{key}' differs from {first.source}'s")
+        for key in ("cspace", "metrics"):
+            if (getattr(other, key) is None) != (getattr(first, key) is None):
+                raise WorldFileError(f"{other.source}: key '{key}' present in only some sets")
+    path_rows = max(w.paths.shape[1] for w in world_sets)
+    paths = np.concatenate(
+        [
+            np.pad(w.paths, ((0, 0), (0, path_rows - w.paths.shape[1]), (0, 0)), constant_values=-1)
+            for w in world_sets
+        ]
+    )
+    starts = np.cumsum([0] + [len(w.cylinders_xy) for w in world_sets[:-1]])
+    offsets = [w.cylinder_offsets[:-1] + start for w, start in zip(world_sets, starts, strict=True)]
+    offsets.append([starts[-1] + len(world_sets[-1].cylinders_xy)])
+
+    def stacked(key: str) -> np.ndarray | None:
+        if getattr(first, key) is None:
+            return None
+        return np.concatenate([getattr(w, key) for w in world_sets])
+
+    return WorldSet(
+        grids=stacked("grids"),
+        cspace=stacked("cspace"),
+        paths=paths,
+        path_lengths=stacked("path_lengths"),
+        metrics=stacked("metrics"),
+        optimal_time=stacked("optimal_time"),
+        cylinders_xy=stacked("cylinders_xy"),
+        cylinder_offsets=np.concatenate(offsets),
+        cylinder_radius=first.cylinder_radius,
+        start=first.start,
+        goal=first.goal,
+        goal_tolerance=first.goal_tolerance,
+        source=source,
+    )
 
 
 def save_world_set(path: str | os.PathLike, world_set: WorldSet) -> None:

@@ -1,5 +1,8 @@
 """The ``lflh worlds`` verbs: ``show`` draws one world, ``generate`` writes a world set.
 
+``generate`` with comma lists of fills and smoothing counts writes ``--n`` worlds for each
+pair (see ``generate_world_grid``); the bundled tuning set is ``TUNING_COMMAND``'s output.
+
 Handlers take the parsed arguments and return an exit status. Bad input raises
 ``WorldFileError``, ``IndexError`` or ``ValueError`` with a one-line message, which
 ``lflh_drake.cli.main`` prints and turns into exit status 2.
@@ -8,6 +11,7 @@ Handlers take the parsed arguments and return an exit status. Bad input raises
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 from lflh_drake.worlds.barn import load_world_set, save_world_set
 
@@ -23,18 +27,32 @@ def run_worlds_show(args: argparse.Namespace) -> int:
 
 
 def run_worlds_generate(args: argparse.Namespace) -> int:
-    """Generate ``args.n`` cellular-automaton worlds and save them to ``args.out``."""
+    """Generate ``args.n`` cellular-automaton worlds per (fill, smoothing) pair and save
+    them to ``args.out``."""
     from tqdm import tqdm
 
-    from lflh_drake.worlds.generator import generate_world_set
+    from lflh_drake.worlds.generator import generate_world_grid
 
-    with tqdm(total=args.n, desc="generating worlds", unit="world") as progress:
-        world_set = generate_world_set(
+    total = args.n * len(args.fill) * len(args.smoothing)
+    with tqdm(total=total, desc="generating worlds", unit="world") as progress:
+        world_set = generate_world_grid(
             args.n, args.fill, args.smoothing, args.seed, on_world_done=progress.update
         )
     save_world_set(args.out, world_set)
     print(f"wrote {args.out} ({len(world_set)} worlds)")
     return 0
+
+
+def _comma_list(kind: type) -> Callable[[str], tuple]:
+    def parse(text: str) -> tuple:
+        try:
+            return tuple(kind(item) for item in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a {kind.__name__} or a comma list of them, got {text!r}"
+            ) from None
+
+    return parse
 
 
 def add_worlds_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -45,7 +63,9 @@ def add_worlds_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     show = verbs.add_parser("show", help="PNG of one world: cylinders, path, start and goal")
     show.add_argument("--index", type=int, required=True, help="world index, 0-based")
     show.add_argument(
-        "--worlds", default=None, help="world set .npz (default: the bundled 300 BARN worlds)"
+        "--worlds",
+        default=None,
+        help="world set .npz, or 'barn' (the default, 300 BARN worlds) or 'tuning' (96 worlds)",
     )
     show.add_argument("--out", default=None, help="PNG to write (default: world_III.png)")
     show.set_defaults(func=run_worlds_show)
@@ -53,12 +73,20 @@ def add_worlds_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     generate = verbs.add_parser(
         "generate", help="cellular-automaton worlds after Perille et al. 2020 -> .npz"
     )
-    generate.add_argument("--n", type=int, required=True, help="number of worlds")
     generate.add_argument(
-        "--fill", type=float, required=True, help="initial fill fraction (BARN: 0.15-0.30)"
+        "--n", type=int, required=True, help="number of worlds (per fill and smoothing pair)"
     )
     generate.add_argument(
-        "--smoothing", type=int, required=True, help="smoothing passes (BARN: 2-4)"
+        "--fill",
+        type=_comma_list(float),
+        required=True,
+        help="initial fill fraction, or a comma list of them (BARN: 0.15,0.20,0.25,0.30)",
+    )
+    generate.add_argument(
+        "--smoothing",
+        type=_comma_list(int),
+        required=True,
+        help="smoothing passes, or a comma list of them (BARN: 2,3,4)",
     )
     generate.add_argument("--seed", type=int, required=True)
     generate.add_argument("--out", required=True, help="world set .npz to write")

@@ -20,6 +20,11 @@ The pipeline, one function per step, mirrors the BARN generator (``jackal-map-cr
 7. ``world_cylinders_xy``: the 96-cylinder start box, then one cylinder per occupied cell
    whose 8 neighbours are not all occupied (BARN leaves solid interiors hollow; off-map
    counts as free, so edge cells always get one).
+
+``generate_world_grid`` draws blocks of worlds over several (fill, smoothing) settings, as
+BARN's 300 worlds are 12 blocks of 25. The bundled tuning set, on which deployment and
+training settings are chosen (BARN's worlds are for reporting only), is its output for
+BARN's 12 settings, 8 worlds each; ``TUNING_COMMAND`` regenerates it.
 """
 
 from __future__ import annotations
@@ -27,13 +32,14 @@ from __future__ import annotations
 import heapq
 import math
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from lflh_drake.worlds.barn import (
+    BUNDLED_WORLD_SETS,
     CELL_SIZE,
     CHALLENGE_GOAL_TOLERANCE,
     CHALLENGE_GOAL_XY,
@@ -42,6 +48,7 @@ from lflh_drake.worlds.barn import (
     WorldSet,
     barn_challenge_optimal_time,
     cell_to_world,
+    concatenate_world_sets,
 )
 
 CSPACE_BLOCK = 5  # cells; the Jackal's inflated footprint in BARN's c-space
@@ -60,6 +67,18 @@ _DISPERSION_RAYS = (
     (0, -1), (-2, -1), (-1, -1), (-1, -2), (-1, 0), (-2, 1), (-1, 1), (-1, 2),
 )  # fmt: skip
 _WIDTH_AXES = ((0, 1), (1, 1), (1, 0), (1, -1))
+
+# The tuning set: BARN's four fill levels x its three smoothing counts, 8 worlds each (96).
+TUNING_FILL_PERCENTS = (0.15, 0.20, 0.25, 0.30)
+TUNING_SMOOTHING_PASSES = (2, 3, 4)
+TUNING_WORLDS_PER_SETTING = 8
+TUNING_SEED = 8
+TUNING_COMMAND = (
+    f"lflh worlds generate --n {TUNING_WORLDS_PER_SETTING} "
+    f"--fill {','.join(f'{f:.2f}' for f in TUNING_FILL_PERCENTS)} "
+    f"--smoothing {','.join(str(s) for s in TUNING_SMOOTHING_PASSES)} --seed {TUNING_SEED} "
+    f"--out lflh_drake/worlds/data/{BUNDLED_WORLD_SETS['tuning']}"
+)
 
 
 # --------------------------------------------------------------------------- the automaton
@@ -395,15 +414,16 @@ def generate_world_set(
     n: int,
     fill_percent: float,
     smoothing_passes: int,
-    seed: int,
+    seed: int | Sequence[int],
     *,
     max_attempts_per_world: int = 100_000,
     on_world_done: Callable[[], object] | None = None,
 ) -> WorldSet:
     """``n`` connected BARN-style worlds, deterministic in ``seed``.
 
-    Each world draws from its own stream spawned from ``seed``, so world i does not depend
-    on ``n``. Rejected (disconnected) draws are retried, up to ``max_attempts_per_world`` (then
+    Each world draws from its own stream spawned from ``seed`` (an int or a sequence of
+    ints, as ``numpy.random.SeedSequence`` takes), so world i does not depend on ``n``.
+    Rejected (disconnected) draws are retried, up to ``max_attempts_per_world`` (then
     ValueError).
     ``on_world_done`` is called after each world (e.g. a progress bar's ``update``).
     All five metrics are computed; start, goal and tolerance are the BARN Challenge's.
@@ -440,3 +460,36 @@ def generate_world_set(
         goal_tolerance=CHALLENGE_GOAL_TOLERANCE,
         source=f"generated world set (seed {seed})",
     )
+
+
+def generate_world_grid(
+    n_per_setting: int,
+    fill_percents: Sequence[float],
+    smoothing_passes: Sequence[int],
+    seed: int,
+    *,
+    max_attempts_per_world: int = 100_000,
+    on_world_done: Callable[[], object] | None = None,
+) -> WorldSet:
+    """``n_per_setting`` worlds for every (fill, smoothing) pair, in blocks, fill-major.
+
+    Block k (pairs in the order ``[(f, s) for f in fill_percents for s in
+    smoothing_passes]``) is ``generate_world_set(n_per_setting, f, s, (seed, k))``, with
+    block 0 drawn from ``seed`` itself, so one pair gives exactly ``generate_world_set``'s
+    worlds. World ``i`` belongs to block ``i // n_per_setting``.
+    """
+    settings = [(fill, passes) for fill in fill_percents for passes in smoothing_passes]
+    if not settings:
+        raise ValueError("give at least one fill percent and one smoothing count")
+    blocks = [
+        generate_world_set(
+            n_per_setting,
+            fill,
+            passes,
+            seed if k == 0 else (seed, k),
+            max_attempts_per_world=max_attempts_per_world,
+            on_world_done=on_world_done,
+        )
+        for k, (fill, passes) in enumerate(settings)
+    ]
+    return concatenate_world_sets(blocks, source=f"generated world set (seed {seed})")
