@@ -38,6 +38,7 @@ Any contact of the footprint box with a cylinder is a collision.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -54,7 +55,14 @@ from pydrake.systems.primitives import LogVectorOutput, RandomSource, VectorLogS
 from lflh_drake.geometry import Obstacles2D
 from lflh_drake.metrics import barn_score, path_length
 from lflh_drake.navigation_monitors import EpisodeMonitor, EpisodeOutcome
-from lflh_drake.robots import JACKAL, JackalConfig
+from lflh_drake.planner.safety import (
+    DEFAULT_DEPLOYMENT,
+    DEPLOYMENT_PRESETS,
+    Branch,
+    SafetyConfig,
+    deployment_config,
+)
+from lflh_drake.robots import FOOTPRINTS, JACKAL, JackalConfig
 from lflh_drake.systems.jackal_meshcat_visualizer import JackalMeshcatVisualizer
 from lflh_drake.systems.jackal_plant import JackalPlant
 from lflh_drake.systems.lidar import Lidar2D
@@ -80,12 +88,13 @@ def make_local_planner(
     weights: str | None = None,
     dwa_config: str = "fast",
     robot: JackalConfig = JACKAL,
+    deployment: SafetyConfig | None = None,
 ) -> System:
     """A local planner system by kind: ``"dwa"`` (preset ``dwa_config``) or ``"lflh"``.
 
     ``weights`` names a shipped LfLH planner (``jackal-0.4``, ``jackal-1.0``,
-    ``jackal-2.0``, the default) or a file. Imports are lazy, so a worker pays only for
-    the planner it runs.
+    ``jackal-2.0``, the default) or a file; ``deployment`` is how it is deployed (default
+    the ``full`` preset). Imports are lazy, so a worker pays only for the planner it runs.
     """
     if kind == "dwa":
         from lflh_drake.navigation.dwa import DWA_PRESETS
@@ -99,7 +108,11 @@ def make_local_planner(
     if kind == "lflh":
         from lflh_drake.systems.lflh_planner import LfLHPlanner
 
-        return LfLHPlanner.from_weights(weights or DEFAULT_LFLH_WEIGHTS, robot=robot)
+        return LfLHPlanner.from_weights(
+            weights or DEFAULT_LFLH_WEIGHTS,
+            robot=robot,
+            safety=deployment or deployment_config(DEFAULT_DEPLOYMENT),
+        )
     raise ValueError(f"unknown planner kind {kind!r}; expected one of {list(PLANNER_KINDS)}")
 
 
@@ -136,6 +149,7 @@ class ClosedLoopHandles:
     command_hold: ZeroOrderHold | None  # None when the planner is discrete itself
     state_log: VectorLogSink
     command_log: VectorLogSink
+    branch_log: VectorLogSink | None  # None when the local planner has no branch output
     start_pose: np.ndarray  # (3,) X_WB at t = 0
     goal_xy: np.ndarray  # (2,)
     lidar_noise: RandomSource | None = None
@@ -223,6 +237,9 @@ def build_closed_loop(
     builder.Connect(command, plant.GetInputPort("command"))
     state_log = LogVectorOutput(plant.GetOutputPort("state"), builder, STATE_LOG_PERIOD)
     command_log = LogVectorOutput(command, builder, control_period)
+    branch_log = None
+    if local_planner.HasOutputPort("branch"):
+        branch_log = LogVectorOutput(local_planner.GetOutputPort("branch"), builder, control_period)
     builder.ExportOutput(plant.GetOutputPort("state"), "state")
     builder.ExportOutput(lidar.GetOutputPort("scan"), "scan")
     builder.ExportOutput(command, "command")
@@ -251,6 +268,7 @@ def build_closed_loop(
         command_hold=hold,
         state_log=state_log,
         command_log=command_log,
+        branch_log=branch_log,
         start_pose=start_pose,
         goal_xy=goal_xy,
         lidar_noise=noise,
@@ -279,6 +297,10 @@ class EpisodeSettings:
     planner: str = "dwa"  # "dwa" | "lflh"
     weights: str | None = None  # LfLH planner: shipped name or file (default jackal-2.0)
     dwa_config: str = "fast"  # DWA preset
+    deployment: str = DEFAULT_DEPLOYMENT  # LfLH: a key of DEPLOYMENT_PRESETS
+    # LfLH: SafetyConfig fields overriding the preset, as sorted (field, value) pairs
+    deployment_overrides: tuple[tuple[str, object], ...] = ()
+    footprint: str = "barn"  # the monitor's collision box: a key of FOOTPRINTS
     lidar_noise_std: float = LIDAR_NOISE_STD  # m
     seed: int | None = None  # None: episode_seed(world_index, trial)
     max_step: float = STATE_LOG_PERIOD  # s, longest integrator step
@@ -295,6 +317,21 @@ class EpisodeSettings:
             raise ValueError(f"trial must be >= 0, got {self.trial}")
         if not self.max_step > 0.0:
             raise ValueError(f"max_step must be > 0, got {self.max_step}")
+        if self.deployment not in DEPLOYMENT_PRESETS:
+            raise ValueError(
+                f"deployment must be one of {list(DEPLOYMENT_PRESETS)}, got {self.deployment!r}"
+            )
+        if self.footprint not in FOOTPRINTS:
+            raise ValueError(f"footprint must be one of {list(FOOTPRINTS)}, got {self.footprint!r}")
+
+    @property
+    def deployment_config(self) -> SafetyConfig:
+        """The LfLH planner's deployment: the preset with the overrides applied."""
+        return deployment_config(self.deployment, dict(self.deployment_overrides))
+
+    @property
+    def collision_footprint(self) -> tuple[float, float]:
+        return FOOTPRINTS[self.footprint]
 
     @property
     def effective_time_limit(self) -> float:
@@ -352,6 +389,9 @@ class EpisodeResult:
     min_clearance_m: float  # smallest footprint-cylinder distance during the run
     reason: str  # "goal", "collision" or "timeout"
     seed: int
+    # share_steps_<branch> / share_distance_<branch>: fractions of the control steps and
+    # of the distance driven in each Branch (empty for planners without branches)
+    branch_shares: dict[str, float] = field(default_factory=dict)
     states: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 6)))
     # (T, 6): t, x, y, yaw, v, omega at 50 Hz plus the final state
 
@@ -359,6 +399,7 @@ class EpisodeResult:
         """The run as a ``results.csv`` row (no trajectory)."""
         row = dataclasses.asdict(self)
         del row["states"]
+        row.update(row.pop("branch_shares"))
         return row
 
 
@@ -397,7 +438,11 @@ def run_episode(
     robot = settings.robot
     if planner_factory is None:
         local_planner = make_local_planner(
-            settings.planner, settings.weights, settings.dwa_config, robot
+            settings.planner,
+            settings.weights,
+            settings.dwa_config,
+            robot,
+            settings.deployment_config,
         )
     else:
         local_planner = planner_factory()
@@ -424,7 +469,7 @@ def run_episode(
     )
     monitor = EpisodeMonitor(
         handles.plant,
-        robot.collision_footprint,
+        settings.collision_footprint,
         world.cylinders_xy,
         world.cylinder_radius,
         goal_xy,
@@ -496,4 +541,47 @@ def _episode_result(
         reason=outcome.reason or "unfinished",
         seed=settings.effective_seed,
         states=states,
+        branch_shares=_branch_shares(handles, context, states),
     )
+
+
+def branch_shares(
+    log_times: np.ndarray, logged_branches: np.ndarray, states: np.ndarray
+) -> dict[str, float]:
+    """Fractions of control steps and of distance driven in each :class:`Branch`.
+
+    Args:
+        log_times: (S,) s, the branch log's sample times (one per control period from 0).
+        logged_branches: (S,) the logged Branch values. A periodic log samples before the
+            planner's update at the same instant, so sample k (k >= 1) holds the branch
+            in effect over [t_{k-1}, t_k) and sample 0 the initial state, not a step.
+        states: (T, >= 3) rows t, x, y, ...: the trajectory; the stretch between two
+            samples is credited to the branch in effect at its start.
+    """
+    log_times = np.asarray(log_times, dtype=float)
+    branches = np.rint(np.asarray(logged_branches, dtype=float)).astype(int)[1:]
+    shares = {}
+    for branch in Branch:
+        shares[f"share_steps_{branch.label}"] = (
+            float(np.mean(branches == branch)) if len(branches) else math.nan
+        )
+    segment_lengths = np.hypot(*np.diff(states[:, 1:3], axis=0).T)
+    total = float(segment_lengths.sum())
+    if len(branches):
+        # The step in effect at time t is the first sample after t (the last one past
+        # the log's end).
+        in_effect = np.searchsorted(log_times[1:], states[:-1, 0], side="right")
+        credited = branches[np.minimum(in_effect, len(branches) - 1)]
+    for branch in Branch:
+        driven = float(segment_lengths[credited == branch].sum()) if len(branches) else 0.0
+        shares[f"share_distance_{branch.label}"] = driven / total if total > 0.0 else math.nan
+    return shares
+
+
+def _branch_shares(
+    handles: ClosedLoopHandles, context: Context, states: np.ndarray
+) -> dict[str, float]:
+    if handles.branch_log is None:
+        return {}
+    log = handles.branch_log.FindLog(context)
+    return branch_shares(log.sample_times(), log.data()[0], states)

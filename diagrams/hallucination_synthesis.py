@@ -22,7 +22,7 @@ import torch
 from lflh_drake.datasets import load_plans
 from lflh_drake.io import atomic_write_npz
 from lflh_drake.models.cards import file_sha256
-from lflh_drake.synthesis import SynthesisConfig, local_goal, synthesize_plan
+from lflh_drake.synthesis import SynthesisConfig, plan_local_goal, synthesize_plan
 
 _MAX_OBSTACLES = 32  # slots stored per sample for inspection (10 + 5 fit)
 
@@ -119,7 +119,7 @@ def synthesize_training_set(
     atomic_write_npz(
         out_path,
         scans=np.stack([r[1] for r in results]).astype(np.float32),
-        local_goals=np.stack([local_goal(p, config.goal_distance) for p in chosen]).astype(
+        local_goals=np.stack([plan_local_goal(p, config.goal_distance) for p in chosen]).astype(
             np.float32
         ),
         velocities=chosen[:, 0, 3:5].astype(np.float32),

@@ -38,10 +38,12 @@ import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from lflh_drake.planner.safety import BRANCH_SHARE_COLUMNS, DEPLOYMENT_PRESETS
+from lflh_drake.robots import FOOTPRINTS
 from lflh_drake.worlds.barn import WorldSet, load_world_set
 
 RESULT_COLUMNS = (
@@ -63,7 +65,10 @@ RESULT_COLUMNS = (
     "min_clearance_m",
     "seed",
     "protocol",
+    "deployment",
+    "footprint",
     "error",
+    *BRANCH_SHARE_COLUMNS,
 )
 _INT_COLUMNS = ("world", "trial", "planning_steps", "seed")
 _BOOL_COLUMNS = ("success", "collision", "timeout")
@@ -77,6 +82,7 @@ _FLOAT_COLUMNS = (
     "clock_start_s",
     "goal_distance_m",
     "min_clearance_m",
+    *BRANCH_SHARE_COLUMNS,
 )
 # Settings that must match between runs written into one folder.
 _IDENTITY_KEYS = (
@@ -88,6 +94,11 @@ _IDENTITY_KEYS = (
     "goal_tolerance",
     "worlds",
     "lidar_noise_std",
+    "global_planner",
+    "deployment",
+    "deployment_config",
+    "weights_sha256",
+    "footprint",
 )
 PLANNER_CHOICES = ("lflh", "dwa")
 DWA_CONFIG_CHOICES = ("barn", "fast")
@@ -138,7 +149,7 @@ def parse_indices(text: str | None, count: int, source: str = "the world set") -
             if bound is not None and not 0 <= bound <= count:
                 raise EvaluationError(
                     f"--indices: slice {item} reaches outside {source}, which has {count} "
-                    f"worlds (bounds 0..{count})"
+                    f"worlds (START and STOP in 0..{count}; STOP is exclusive)"
                 )
         indices.extend(range(count)[slice(start, stop, step)])
     unique = list(dict.fromkeys(indices))
@@ -181,6 +192,8 @@ class ResultsWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         new = not self.path.exists() or self.path.stat().st_size == 0
+        if not new:
+            _check_header(self.path)
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
         if new:
             self._write(",".join(RESULT_COLUMNS) + "\n")
@@ -207,6 +220,18 @@ class ResultsWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _check_header(path: Path) -> None:
+    with open(path, newline="") as handle:
+        header = next(csv.reader(handle), [])
+    if tuple(header) != RESULT_COLUMNS:
+        missing = [c for c in RESULT_COLUMNS if c not in header]
+        raise EvaluationError(
+            f"{path}: its columns are not those this version writes (missing: "
+            f"{', '.join(missing[:4]) or 'none'}{' ...' if len(missing) > 4 else ''}); "
+            "use another --out"
+        )
 
 
 def _ends_with_newline(path: Path) -> bool:
@@ -332,8 +357,7 @@ def _run_task(task: _Task) -> dict:
             planner_factory=task.planner_factory,
             global_planner_factory=task.global_planner_factory,
         )
-        row = result.to_row()
-        row["error"] = ""
+        row = {**result.to_row(), **_setting_columns(settings), "error": ""}
         return row
     except Exception as error:  # noqa: BLE001 - the row records it; the evaluation goes on
         return _error_row(settings, f"{type(error).__name__}: {error}", started)
@@ -346,6 +370,13 @@ def _run_task_in_worker(task: _Task) -> dict:
     return row
 
 
+def _setting_columns(settings) -> dict:
+    return {
+        "deployment": settings.deployment if settings.planner == "lflh" else "",
+        "footprint": settings.footprint,
+    }
+
+
 def _error_row(settings, message: str, started: float) -> dict:
     return {
         "world": settings.world_index,
@@ -353,6 +384,7 @@ def _error_row(settings, message: str, started: float) -> dict:
         "protocol": settings.protocol,
         "seed": settings.effective_seed,
         "wall_s": time.perf_counter() - started,
+        **_setting_columns(settings),
         "error": message or "error",
     }
 
@@ -424,6 +456,9 @@ def evaluate(
     *,
     weights: str | None = None,
     dwa_config: str = "fast",
+    deployment: str = "full",
+    deployment_config: str | os.PathLike | Mapping | None = None,
+    footprint: str = "barn",
     time_limit: float | None = None,
     goal_tolerance: float | None = None,
     lidar_noise_std: float | None = None,
@@ -444,6 +479,12 @@ def evaluate(
         protocol: ``"challenge"`` (100 s) or ``"paper"`` (50 s).
         workers: worker processes (``spawn``); 1 runs in this process.
         weights, dwa_config: the planner's weights (LfLH) or preset (DWA).
+        deployment: how the LfLH planner is deployed: ``"network"``, ``"authors"`` or
+            ``"full"`` (:data:`~lflh_drake.planner.safety.DEPLOYMENT_PRESETS`).
+        deployment_config: ``SafetyConfig`` field overrides of the preset: a ``.json`` /
+            ``.toml`` file or a mapping; recorded in the folder's settings.
+        footprint: the collision monitor's box, ``"barn"`` (0.458 x 0.416 m, BARN's
+            Gazebo model) or ``"outer"`` (0.508 x 0.430 m, with fenders).
         time_limit, goal_tolerance: override the protocol's.
         record: write a Meshcat replay of every run under ``out_dir/replays``.
         planner_factory, global_planner_factory: custom planners, as picklable
@@ -478,16 +519,26 @@ def evaluate(
         lidar_noise_std = LIDAR_NOISE_STD
     if planner_factory is None and planner == "lflh":
         weights = weights or DEFAULT_LFLH_WEIGHTS
+    is_lflh = planner_factory is None and planner == "lflh"
+    overrides = _deployment_overrides(deployment, deployment_config) if is_lflh else {}
+    if footprint not in FOOTPRINTS:
+        raise EvaluationError(f"--footprint {footprint!r}: expected one of {list(FOOTPRINTS)}")
     # Validates protocol, time limit and tolerance.
-    template = EpisodeSettings(
-        protocol=protocol,
-        time_limit=time_limit,
-        goal_tolerance=goal_tolerance,
-        planner=planner,
-        weights=weights,
-        dwa_config=dwa_config,
-        lidar_noise_std=lidar_noise_std,
-    )
+    try:
+        template = EpisodeSettings(
+            protocol=protocol,
+            time_limit=time_limit,
+            goal_tolerance=goal_tolerance,
+            planner=planner,
+            weights=weights,
+            dwa_config=dwa_config,
+            deployment=deployment,
+            deployment_overrides=tuple(sorted(overrides.items())),
+            footprint=footprint,
+            lidar_noise_std=lidar_noise_std,
+        )
+    except ValueError as error:
+        raise EvaluationError(str(error)) from None
     _check_planner(planner, weights, dwa_config, planner_factory)
 
     out_dir = Path(out_dir)
@@ -503,6 +554,11 @@ def evaluate(
         "global_planner": (
             "default" if global_planner_factory is None else _qualified_name(global_planner_factory)
         ),
+        "deployment": deployment if is_lflh else None,
+        "deployment_config": overrides if is_lflh else None,
+        "deployment_resolved": template.deployment_config.to_dict() if is_lflh else None,
+        "weights_sha256": _weights_sha256(weights) if is_lflh else None,
+        "footprint": footprint,
     }
     _check_out_dir(out_dir, settings)
     results_path = out_dir / "results.csv"
@@ -544,6 +600,43 @@ def evaluate(
     )
     atomic_write_json(out_dir / "summary.json", _json_safe(summary))
     return summary
+
+
+def _deployment_overrides(deployment: str, config: str | os.PathLike | Mapping | None) -> dict:
+    """The checked ``SafetyConfig`` overrides of ``--deployment-config`` (a file or a
+    mapping); {} without one."""
+    from lflh_drake.planner.safety import (
+        DeploymentConfigError,
+        deployment_config,
+        read_deployment_overrides,
+    )
+
+    if deployment not in DEPLOYMENT_PRESETS:
+        raise EvaluationError(
+            f"--deployment {deployment!r}: expected one of {', '.join(DEPLOYMENT_PRESETS)}"
+        )
+    try:
+        if config is None:
+            return {}
+        if isinstance(config, Mapping):
+            overrides = dict(config)
+            source = "deployment_config"
+        else:
+            overrides = read_deployment_overrides(config)
+            source = str(config)
+        deployment_config(deployment, overrides, source)  # every field checked here
+    except DeploymentConfigError as error:
+        raise EvaluationError(str(error)) from None
+    return {key: list(v) if isinstance(v, tuple) else v for key, v in sorted(overrides.items())}
+
+
+def _weights_sha256(weights: str) -> str:
+    """SHA-256 of the planner file that ``weights`` names (a shipped name or a path)."""
+    import hashlib
+
+    from lflh_drake.models import resolve_model
+
+    return hashlib.sha256(resolve_model(weights, "planner").read_bytes()).hexdigest()
 
 
 def _replace_settings(template, world: int, trial: int):
@@ -628,12 +721,17 @@ def run_evaluate(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 130
+    if summary["skipped_done_runs"]:
+        print(
+            f"resumed: {summary['skipped_done_runs']} of {summary['requested_runs']} runs "
+            f"were already in {Path(args.out) / 'results.csv'}"
+        )
     print(format_summary(summary))
     out = Path(args.out)
     for name in ("results.csv", "summary.json"):
         print(f"wrote {out / name}")
     if args.record:
-        print(f"wrote replays under {out / 'replays'}")
+        print(f"wrote one self-contained Meshcat replay per run under {out / 'replays'}")
     return 0
 
 
@@ -648,6 +746,9 @@ def _evaluate_from_args(args: argparse.Namespace) -> dict:
         out_dir=args.out,
         weights=args.weights,
         dwa_config=args.dwa_config,
+        deployment=args.deployment,
+        deployment_config=args.deployment_config,
+        footprint=args.footprint,
         time_limit=args.time_limit,
         goal_tolerance=args.goal_tolerance,
         record=args.record,
@@ -662,17 +763,52 @@ def format_summary(summary: dict) -> str:
         return "n/a" if value is None else f"{value:.{digits}f}"
 
     first = (
-        f"{summary['valid_runs']} runs on {summary['worlds']} worlds: success "
+        f"{summary['runs']} runs on {summary['worlds']} worlds: success "
         f"{number(summary['success_rate'])}, collision {number(summary['collision_rate'])}, "
         f"timeout {number(summary['timeout_rate'])}"
-        + (f" ({summary['errors']} runs failed with an error)" if summary["errors"] else "")
+        + (
+            f", error {number(summary['error_rate'])} ({summary['errors']} runs raised; "
+            "counted as failures)"
+            if summary["errors"]
+            else ""
+        )
     )
     second = (
         f"time over successes {number(summary['time_mean_s'], 2)} +- "
-        f"{number(summary['time_std_s'], 2)} s (Table I: {summary['paper_time']}), "
-        f"BARN score {number(summary['barn_score'])}"
+        f"{number(summary['time_std_s'], 2)} s (this run as a Table I cell: "
+        f"{summary['paper_time']}), BARN score {number(summary['barn_score'])}"
     )
-    return first + "\n" + second
+    lines = [first, second]
+    shares = summary.get("branch_shares") or {}
+    for kind in ("steps", "distance"):
+        parts = [
+            f"{key.removeprefix(f'share_{kind}_')} {100.0 * value:.1f} %"
+            for key, value in shares.items()
+            if key.startswith(f"share_{kind}_") and value > 0.0
+        ]
+        if parts:
+            lines.append(
+                f"share of {'control steps' if kind == 'steps' else 'distance'}: "
+                + ", ".join(parts)
+            )
+    return "\n".join(lines)
+
+
+def add_deployment_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--deployment`` and ``--deployment-config`` (LfLH planner only)."""
+    parser.add_argument(
+        "--deployment",
+        default="full",
+        choices=list(DEPLOYMENT_PRESETS),
+        help="how f_theta is deployed: network (its command as is), authors (the authors' "
+        "0.2 s check, turn in place, back up) or full (default)",
+    )
+    parser.add_argument(
+        "--deployment-config",
+        default=None,
+        metavar="FILE",
+        help="a .json or .toml table of SafetyConfig fields overriding the preset",
+    )
 
 
 def add_evaluate_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -689,6 +825,14 @@ def add_evaluate_parser(subparsers: argparse._SubParsersAction) -> argparse.Argu
     )
     parser.add_argument(
         "--dwa-config", default="fast", choices=DWA_CONFIG_CHOICES, help="DWA preset"
+    )
+    add_deployment_arguments(parser)
+    parser.add_argument(
+        "--footprint",
+        default="barn",
+        choices=sorted(FOOTPRINTS),
+        help="the collision monitor's box: barn (0.458 x 0.416 m, BARN's Gazebo model; "
+        "default) or outer (0.508 x 0.430 m, with fenders)",
     )
     parser.add_argument(
         "--worlds", default="barn", help="'barn' (the bundled 300 worlds) or a world set .npz"

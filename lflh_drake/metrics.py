@@ -158,44 +158,58 @@ def traversal_time_entry(
     return TimeEntry(float(successful.mean()), float(successful.std()), rate, runs)
 
 
+def run_succeeded(run: Mapping) -> bool:
+    """Whether a run record is a success: a run whose simulation raised never is."""
+    return not run.get("error") and bool(run.get("success"))
+
+
 def summarize_runs(runs: Iterable[Mapping]) -> dict:
     """Summary of run records (mappings with ``world``, ``success``, ``collision``,
-    ``timeout``, ``time_s``, ``score`` and optionally ``error``).
+    ``timeout``, ``time_s``, ``score`` and optionally ``error`` and ``share_*`` columns).
 
-    Runs with an ``error`` (the simulation itself failed) are counted but left out of
-    every rate and mean. Returns a JSON-ready dict: ``runs``, ``errors``, ``successes``,
-    ``collisions``, ``timeouts``, ``worlds``, ``success_rate``, ``collision_rate``,
-    ``timeout_rate``, ``time_mean_s`` / ``time_std_s`` (over successes, population std;
-    None without successes), ``barn_score`` (mean over worlds of the mean score over the
-    world's runs), ``paper_time`` (the Table I entry as text) and ``paper_time_infinite``.
+    Every run counts: one with an ``error`` (the simulation itself failed) is a failure
+    with score 0 in every rate and in the BARN score, so a world whose runs all errored
+    stays in the denominator. Returns a JSON-ready dict: ``runs``, ``valid_runs`` (runs
+    without error), ``errors``, ``successes``, ``collisions``, ``timeouts``, ``worlds``,
+    ``success_rate``, ``collision_rate``, ``timeout_rate``, ``error_rate``,
+    ``time_mean_s`` / ``time_std_s`` (over successes, population std; None without
+    successes), ``barn_score`` (mean over worlds of the mean score over the world's runs),
+    ``paper_time`` (the Table I entry as text), ``paper_time_infinite``, and
+    ``branch_shares``: the mean of each ``share_*`` column over the runs that have it.
     """
     runs = list(runs)
-    valid = [run for run in runs if not run.get("error")]
-    successes = np.array([bool(run["success"]) for run in valid], dtype=bool)
+    count = len(runs)
+    successes = np.array([run_succeeded(run) for run in runs], dtype=bool)
     times = np.array(
-        [float(run["time_s"]) if run["success"] else math.nan for run in valid], dtype=float
+        [float(run["time_s"]) if ok else math.nan for run, ok in zip(runs, successes, strict=True)],
+        dtype=float,
     )
     scores_by_world: dict[int, list[float]] = defaultdict(list)
-    for run in valid:
-        scores_by_world[int(run["world"])].append(float(run["score"]))
-    count = len(valid)
+    for run, ok in zip(runs, successes, strict=True):
+        scores_by_world[int(run["world"])].append(float(run["score"]) if ok else 0.0)
+    errors = sum(bool(run.get("error")) for run in runs)
 
-    def rate(key: str) -> float | None:
-        return sum(bool(run[key]) for run in valid) / count if count else None
+    def outcome_count(key: str) -> int:
+        return sum(bool(run.get(key)) and not run.get("error") for run in runs)
+
+    def rate(number: int) -> float | None:
+        return number / count if count else None
 
     entry = traversal_time_entry(successes, times)
     successful_times = times[successes]
+    collisions, timeouts = outcome_count("collision"), outcome_count("timeout")
     return {
-        "runs": len(runs),
-        "valid_runs": count,
-        "errors": len(runs) - count,
+        "runs": count,
+        "valid_runs": count - errors,
+        "errors": errors,
         "successes": int(successes.sum()),
-        "collisions": sum(bool(run["collision"]) for run in valid),
-        "timeouts": sum(bool(run["timeout"]) for run in valid),
+        "collisions": collisions,
+        "timeouts": timeouts,
         "worlds": len(scores_by_world),
-        "success_rate": rate("success"),
-        "collision_rate": rate("collision"),
-        "timeout_rate": rate("timeout"),
+        "success_rate": rate(int(successes.sum())),
+        "collision_rate": rate(collisions),
+        "timeout_rate": rate(timeouts),
+        "error_rate": rate(errors),
         "time_mean_s": float(successful_times.mean()) if successful_times.size else None,
         "time_std_s": float(successful_times.std()) if successful_times.size else None,
         "barn_score": (
@@ -205,19 +219,26 @@ def summarize_runs(runs: Iterable[Mapping]) -> dict:
         ),
         "paper_time": entry.format(),
         "paper_time_infinite": bool(entry.is_infinite),
+        "branch_shares": mean_shares(runs),
     }
 
 
-def per_world_mean_time(runs: Iterable[Mapping]) -> dict[int, float]:
-    """Mean traversal time (s) of each world's successful runs; NaN where none succeeded.
+def mean_shares(runs: Iterable[Mapping]) -> dict[str, float]:
+    """Mean of each ``share_*`` column over the runs where it is a number."""
+    values: dict[str, list[float]] = defaultdict(list)
+    for run in runs:
+        for key, value in run.items():
+            if key.startswith("share_") and isinstance(value, float) and math.isfinite(value):
+                values[key].append(value)
+    return {key: float(np.mean(v)) for key, v in values.items()}
 
-    Runs with an ``error`` are ignored; a world with only errored runs is absent.
-    """
+
+def per_world_mean_time(runs: Iterable[Mapping]) -> dict[int, float]:
+    """Mean traversal time (s) of each world's successful runs; NaN where none succeeded
+    (a run that ended in an error is a failure)."""
     times: dict[int, list[float]] = defaultdict(list)
     for run in runs:
-        if run.get("error"):
-            continue
         world_times = times[int(run["world"])]
-        if run["success"]:
+        if run_succeeded(run):
             world_times.append(float(run["time_s"]))
     return {world: float(np.mean(t)) if t else math.nan for world, t in sorted(times.items())}

@@ -17,51 +17,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pydrake.systems.framework import Context, EventStatus, System
 
+from lflh_drake.footprint import min_disc_distance
 from lflh_drake.metrics import CLOCK_START_DISTANCE, interpolate_crossing
-
-
-def footprint_disc_distances(
-    X_WB: ArrayLike,
-    footprint: tuple[float, float],
-    centers: ArrayLike,
-    radii: float | ArrayLike,
-) -> np.ndarray:
-    """Exact signed distances (m) from a box footprint at X_WB to each disc.
-
-    The footprint is the box (length along B's x, width along B's y) centred on B's
-    origin. Positive: the gap between box and disc; zero: touching; negative: overlap
-    (minus the penetration depth of the disc's centre into the box, less its radius).
-
-    Args:
-        X_WB: body pose (x, y, yaw), shape (3,).
-        footprint: (length, width) of the box (m).
-        centers: disc centres p_WC, shape (K, 2).
-        radii: disc radii, scalar or (K,).
-
-    Returns:
-        (K,) signed distances.
-    """
-    X_WB = np.asarray(X_WB, dtype=float)
-    if X_WB.shape != (3,):
-        raise ValueError(f"X_WB must have shape (3,), got {X_WB.shape}")
-    centers = np.asarray(centers, dtype=float).reshape(-1, 2)
-    half_extents = 0.5 * np.asarray(footprint, dtype=float)
-    if half_extents.shape != (2,) or np.any(half_extents <= 0.0):
-        raise ValueError(f"footprint must be (length, width) > 0, got {footprint}")
-    cos_yaw, sin_yaw = math.cos(X_WB[2]), math.sin(X_WB[2])
-    p_BC_W = centers - X_WB[:2]
-    # R_WB^T p: disc centres in the body frame.
-    p_BC = np.stack(
-        [
-            cos_yaw * p_BC_W[:, 0] + sin_yaw * p_BC_W[:, 1],
-            -sin_yaw * p_BC_W[:, 0] + cos_yaw * p_BC_W[:, 1],
-        ],
-        axis=1,
-    )
-    excess = np.abs(p_BC) - half_extents  # per axis, > 0 outside the box's slab
-    outside = np.linalg.norm(np.maximum(excess, 0.0), axis=1)
-    inside = np.minimum(excess.max(axis=1), 0.0)
-    return outside + inside - np.asarray(radii, dtype=float)
 
 
 def footprint_clearance(
@@ -71,10 +28,7 @@ def footprint_clearance(
     radii: float | ArrayLike,
 ) -> float:
     """Smallest signed footprint-disc distance (m); +inf without discs."""
-    centers = np.asarray(centers, dtype=float).reshape(-1, 2)
-    if centers.shape[0] == 0:
-        return math.inf
-    return float(footprint_disc_distances(X_WB, footprint, centers, radii).min())
+    return min_disc_distance(X_WB, footprint, centers, radii)
 
 
 def in_collision(
@@ -159,8 +113,6 @@ class EpisodeMonitor:
         self._tolerance = float(goal_tolerance)
         self._time_limit = float(time_limit)
         self._clock_start_distance = float(clock_start_distance)
-        # Only discs this near the body origin can touch the footprint.
-        self._reach = 0.5 * math.hypot(*self._footprint) + self._radius
         self.reset()
 
     def reset(self) -> None:
@@ -174,11 +126,8 @@ class EpisodeMonitor:
         return self._time_limit
 
     def clearance(self, X_WB: np.ndarray) -> float:
-        """Smallest footprint-disc distance (m) at X_WB; +inf when no disc is near."""
-        near = np.abs(self._centers - X_WB[:2]).max(axis=1) <= self._reach
-        if not near.any():
-            return math.inf
-        return footprint_clearance(X_WB, self._footprint, self._centers[near], self._radius)
+        """Smallest footprint-disc distance (m) at X_WB (exact; +inf without discs)."""
+        return footprint_clearance(X_WB, self._footprint, self._centers, self._radius)
 
     def __call__(self, root_context: Context) -> EventStatus:
         context = self._plant.GetMyContextFromRoot(root_context)

@@ -30,6 +30,7 @@ from lflh_drake.io import atomic_savefig, atomic_write_text
 from lflh_drake.metrics import (
     TimeEntry,
     per_world_mean_time,
+    run_succeeded,
     summarize_runs,
     traversal_time_entry,
 )
@@ -46,7 +47,7 @@ class ResultSet:
     method: str
     dataset: str
     path: Path
-    rows: list[dict] = field(repr=False)  # one per (world, trial), errors left out
+    rows: list[dict] = field(repr=False)  # one per (world, trial); errors are failures
     time_limit: float | None = None  # s, from the evaluation's settings when known
 
     @property
@@ -55,9 +56,13 @@ class ResultSet:
 
     @property
     def time_entry(self) -> TimeEntry:
+        successes = [run_succeeded(row) for row in self.rows]
         return traversal_time_entry(
-            [row["success"] for row in self.rows],
-            [row["time_s"] if row["success"] else math.nan for row in self.rows],
+            successes,
+            [
+                row["time_s"] if ok else math.nan
+                for row, ok in zip(self.rows, successes, strict=True)
+            ],
         )
 
 
@@ -76,8 +81,8 @@ def results_from_environment(default: Sequence[dict], variable: str = "LFLH_RESU
 def load_result_sets(specs: Iterable[dict], base_dir: str | os.PathLike = ".") -> list[ResultSet]:
     """Read each spec's ``results.csv`` (relative paths from ``base_dir``).
 
-    Keeps the latest row of each (world, trial) and leaves out runs that ended in an
-    error. The time limit is read from the ``settings.json`` beside the file, if any.
+    Keeps the latest row of each (world, trial); a run that ended in an error stays, as
+    a failure. The time limit is read from the ``settings.json`` beside the file, if any.
     """
     sets = []
     for spec in specs:
@@ -86,7 +91,7 @@ def load_result_sets(specs: Iterable[dict], base_dir: str | os.PathLike = ".") -
             path = Path(base_dir) / path
         if not path.is_file():
             raise FileNotFoundError(f"{path}: no results file for {spec['label']!r}")
-        rows = [row for row in latest_rows(read_results(path)).values() if not row["error"]]
+        rows = list(latest_rows(read_results(path)).values())
         method, dataset = split_label(spec["label"])
         sets.append(
             ResultSet(
@@ -179,7 +184,7 @@ def summary_markdown(result_sets: Sequence[ResultSet]) -> str:
             return "-" if s[key] is None else f"{s[key]:.3f}"
 
         lines.append(
-            f"| {result_set.label} | {s['valid_runs']} | {s['worlds']} | {rate('success_rate')} "
+            f"| {result_set.label} | {s['runs']} | {s['worlds']} | {rate('success_rate')} "
             f"| {rate('collision_rate')} | {rate('timeout_rate')} | {s['paper_time']} "
             f"| {rate('barn_score')} |"
         )

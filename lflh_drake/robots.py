@@ -7,9 +7,13 @@ second robot (the quadrotor) is an addition rather than an edit everywhere. Unit
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pydrake.math import RigidTransform
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,116 @@ class LidarConfig:
 
 
 @dataclass(frozen=True)
+class DepthCameraConfig:
+    """A pinhole depth camera (defaults: the authors' and Ego-Planner's simulated camera).
+
+    Camera frame C as Drake's: x right, y down, z along the optical axis. Pixel (row i,
+    column j) looks along ((j + 0.5 - cx) / fx, (i + 0.5 - cy) / fy, 1) in C, as VTK and
+    Drake's ``RgbdSensor`` cast it. A pixel reads its depth along the optical axis (not
+    the range) where that lies in [range_min, range_max], else 0, as ROS depth images do.
+
+    The camera sits at ``p_BC`` in the body frame B with orientation ``rpy_BC`` (Drake's
+    ``RollPitchYaw``); the default (-pi/2, 0, -pi/2) looks along +Bx with Cx = -By and
+    Cy = -Bz. Use :meth:`preset` or :meth:`scaled` for smaller images with the same field
+    of view.
+    """
+
+    width: int = 640  # pixels
+    height: int = 480  # pixels
+    fx: float = 387.229248046875  # pixels
+    fy: float = 387.229248046875  # pixels
+    cx: float = 321.04638671875  # pixels
+    cy: float = 243.44969177246094  # pixels
+    range_min: float = 0.1  # m, along the optical axis
+    range_max: float = 5.0  # m, Ego-Planner's sensing horizon
+    rate_hz: float = 30.0
+    noise_std: float = 0.0  # m, Gaussian depth noise on pixels that return
+    p_BC: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m
+    rpy_BC: tuple[float, float, float] = (-np.pi / 2, 0.0, -np.pi / 2)  # rad
+
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"DepthCameraConfig.{name} must be an integer >= 1, got {value!r}")
+        numbers = (self.fx, self.fy, self.cx, self.cy, self.range_min, self.range_max)
+        if not np.all(np.isfinite(numbers)):
+            raise ValueError("DepthCameraConfig intrinsics and ranges must be finite")
+        if self.fx <= 0.0 or self.fy <= 0.0:
+            raise ValueError(f"DepthCameraConfig needs fx, fy > 0, got {self.fx}, {self.fy}")
+        if not 0.0 <= self.range_min < self.range_max:
+            raise ValueError(
+                "DepthCameraConfig needs 0 <= range_min < range_max, got "
+                f"{self.range_min}, {self.range_max}"
+            )
+        if not self.rate_hz > 0.0:
+            raise ValueError(f"DepthCameraConfig.rate_hz must be > 0, got {self.rate_hz}")
+        if not self.noise_std >= 0.0:
+            raise ValueError(f"DepthCameraConfig.noise_std must be >= 0, got {self.noise_std}")
+        for name in ("p_BC", "rpy_BC"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (3,) or not np.all(np.isfinite(value)):
+                raise ValueError(f"DepthCameraConfig.{name} must be 3 finite numbers")
+            object.__setattr__(self, name, tuple(float(x) for x in value))
+
+    def scaled(self, factor: float) -> DepthCameraConfig:
+        """The same camera with ``factor`` times the resolution (same field of view).
+
+        The continuous image coordinates scale by ``factor``, so fx, fy, cx and cy do
+        too; ``factor * width`` and ``factor * height`` must be whole numbers.
+        """
+        width, height = factor * self.width, factor * self.height
+        whole = abs(width - round(width)) < 1e-9 and abs(height - round(height)) < 1e-9
+        if not (factor > 0.0 and whole):
+            raise ValueError(
+                f"DepthCameraConfig.scaled: factor {factor} must give a whole image size "
+                f"from {self.width} x {self.height}"
+            )
+        return replace(
+            self,
+            width=round(width),
+            height=round(height),
+            fx=self.fx * factor,
+            fy=self.fy * factor,
+            cx=self.cx * factor,
+            cy=self.cy * factor,
+        )
+
+    @classmethod
+    def preset(cls, name: str) -> DepthCameraConfig:
+        """One of ``DEPTH_CAMERA_PRESETS`` ("640x480", "320x240", "160x120", "64x48")."""
+        if name not in DEPTH_CAMERA_PRESETS:
+            raise ValueError(
+                f"unknown depth camera preset {name!r}; expected one of "
+                f"{sorted(DEPTH_CAMERA_PRESETS)}"
+            )
+        return cls().scaled(DEPTH_CAMERA_PRESETS[name])
+
+    @property
+    def field_of_view(self) -> tuple[float, float]:
+        """(horizontal, vertical) angle between the outermost pixel edges (rad)."""
+        horizontal = np.arctan(self.cx / self.fx) + np.arctan((self.width - self.cx) / self.fx)
+        vertical = np.arctan(self.cy / self.fy) + np.arctan((self.height - self.cy) / self.fy)
+        return float(horizontal), float(vertical)
+
+    @property
+    def X_BC(self) -> RigidTransform:
+        """The camera pose in the body frame (pydrake is imported here: robots.py stays light)."""
+        from pydrake.math import RigidTransform, RollPitchYaw
+
+        return RigidTransform(RollPitchYaw(self.rpy_BC), np.array(self.p_BC))
+
+
+# Factors of the default 640 x 480 camera.
+DEPTH_CAMERA_PRESETS: dict[str, float] = {
+    "640x480": 1.0,
+    "320x240": 0.5,
+    "160x120": 0.25,
+    "64x48": 0.1,
+}
+
+
+@dataclass(frozen=True)
 class OdometryNoiseConfig:
     """Noise of the odometry sources that the GTSAM smoother fuses.
 
@@ -63,6 +177,16 @@ class OdometryNoiseConfig:
     encoder_scale_std: float = 0.02  # fraction, drawn once per run for v and omega
 
 
+FOOTPRINTS: dict[str, tuple[float, float]] = {
+    # The Jackal URDF's collision envelope of chassis (0.42 x 0.31 m) plus wheels: what
+    # BARN's Gazebo collision model touches obstacles with.
+    "barn": (0.458, 0.416),
+    # The outer size with fenders (Clearpath's spec sheet): the conservative box.
+    "outer": (0.508, 0.430),
+}
+"""The Jackal's footprint boxes (length along x, width along y; m)."""
+
+
 @dataclass(frozen=True)
 class JackalConfig:
     """Clearpath Jackal: differential drive treated as a unicycle.
@@ -77,11 +201,11 @@ class JackalConfig:
     max_linear_acceleration: float = 20.0  # m/s^2
     max_angular_acceleration: float = 25.0  # rad/s^2
     tracking_time_constant: float = 0.05  # s
-    # Boxes (length along x, width along y) centred on the body origin: planners keep
-    # the conservative ``footprint`` clear; a run counts as a collision when the true
-    # ``collision_footprint`` (chassis 0.42 x 0.31 m plus wheels) touches an obstacle.
-    footprint: tuple[float, float] = (0.508, 0.430)  # m
-    collision_footprint: tuple[float, float] = (0.458, 0.416)  # m
+    # Boxes (length along x, width along y) centred on the body origin (see FOOTPRINTS):
+    # planners keep the outer ``footprint`` clear (each adds its own padding); a run
+    # counts as a collision when ``collision_footprint`` touches an obstacle.
+    footprint: tuple[float, float] = (0.508, 0.430)  # m, FOOTPRINTS["outer"]
+    collision_footprint: tuple[float, float] = (0.458, 0.416)  # m, FOOTPRINTS["barn"]
     control_rate_hz: float = 25.0
     lidar: LidarConfig = field(default_factory=LidarConfig)
     odometry: OdometryNoiseConfig = field(default_factory=OdometryNoiseConfig)

@@ -15,8 +15,8 @@ key                 shape           meaning
 ==================  ==============  ======================================================
 ``scans``           (S, 720) f4     ranges (m) from the plan's start pose, beams right to
                                     left
-``local_goals``     (S, 2) f4       the plan point ``goal_distance`` ahead along the plan,
-                                    in the robot frame (m)
+``local_goals``     (S, 2) f4       the first plan point more than ``goal_distance`` from
+                                    the start, in the robot frame (m)
 ``velocities``      (S, 2) f4       current (v, omega) at the plan's start
 ``actions``         (S, 2) f4       the plan's first action (v_1, omega_1)
 ``plan_index``      (S,) i8         which plan each sample came from
@@ -34,6 +34,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from lflh_drake.geometry import Obstacles2D, scan_from_pose, signed_distance_to_obstacles
+from lflh_drake.planner.local_goal import LOCAL_GOAL_DISTANCE, local_goal_on_path
 from lflh_drake.robots import JACKAL, JackalConfig, LidarConfig
 
 
@@ -51,7 +52,7 @@ class SynthesisConfig:
     random_attempts: int = 20
     clearance: float = 0.5  # m
     range_max: float = 2.5  # m, scans rendered and clipped to this (authors: 2.5 m)
-    goal_distance: float = 1.5  # m along the plan (the deployment's local goal)
+    goal_distance: float = LOCAL_GOAL_DISTANCE  # m (the deployment's local goal)
     # The plan sample taken as the first action (v_1, omega_1): 0.1 s ahead, a control
     # period plus the plant's tracking lag. Measured on BARN worlds 0:300:30 (challenge),
     # 0.1 s gave success 0.6 / score 0.27 against 0.4 / 0.14 for 0.5 s ahead.
@@ -61,13 +62,11 @@ class SynthesisConfig:
         return asdict(self)
 
 
-def local_goal(plan: np.ndarray, distance: float) -> np.ndarray:
-    """First point of a (N, 5) plan at least ``distance`` (m) of arc length from its start,
-    or its last point; in the plan's (robot) frame."""
-    steps = np.linalg.norm(np.diff(plan[:, :2], axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(steps)])
-    beyond = np.nonzero(arc >= distance)[0]
-    return plan[beyond[0] if beyond.size else -1, :2].copy()
+def plan_local_goal(plan: np.ndarray, distance: float) -> np.ndarray:
+    """The local goal of a (N, 5) plan in its own (robot) frame: the deployment's
+    :func:`~lflh_drake.planner.local_goal.local_goal_on_path` with the plan as the path and
+    the robot at its start, so f_theta trains on the goal it is given at run time."""
+    return local_goal_on_path(plan[:, :2], np.zeros(3), distance)
 
 
 def sample_random_obstacles(

@@ -2,24 +2,38 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+
 import numpy as np
 import torch
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
+from pydrake.systems.framework import BasicVector, Context, LeafSystem, State
 
 from lflh_drake.models import resolve_model
 from lflh_drake.navigation.costmap import OccupancyGrid
+from lflh_drake.planner.local_goal import local_goal_on_path
 from lflh_drake.planner.model import PlannerNetwork, load_planner, planner_inputs
 from lflh_drake.planner.safety import (
+    Branch,
+    DeploymentState,
     SafetyConfig,
     blind_points_body,
     decide,
-    local_goal_on_path,
     scan_points_body,
 )
 from lflh_drake.robots import JACKAL, JackalConfig
 
 _COSTMAP_REACH = 1.0  # m: costmap cells farther than this cannot meet a checked footprint
+
+
+@dataclass(frozen=True)
+class PlannerMemory:
+    """The planner's abstract state: the command held until the next update, the branch
+    that chose it, and the deployment state machine's memory."""
+
+    command: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    branch: Branch = Branch.NO_PATH
+    deployment: DeploymentState = field(default_factory=DeploymentState)
 
 
 class LfLHPlanner(LeafSystem):
@@ -32,21 +46,25 @@ class LfLHPlanner(LeafSystem):
         - scan
         - state
         - global_path
+        - costmap (optional)
         output_ports:
         - command
+        - branch
 
     Input ``scan``: 720 ranges (m; inf/NaN read as max range). Input ``state``:
     (x, y, yaw, v, omega) of the robot. Input ``global_path``: abstract (N, 2) world-frame
-    path to the goal. Output ``command``: (v [m/s], omega [rad/s]), held between updates.
+    path to the goal. Optional input ``costmap``: an abstract
+    :class:`~lflh_drake.navigation.costmap.OccupancyGrid` whose cells behind the LiDAR
+    join the check. Output ``command``: (v [m/s], omega [rad/s]); output ``branch``: the
+    :class:`~lflh_drake.planner.safety.Branch` that chose it (as a float); both held
+    between updates.
 
-    Each update picks the local goal ``lookahead`` (1.5 m) ahead on the path, pulled
-    back along it to the farthest point in sight; queries f_theta; rolls the command
-    forward with the plant's dynamics and tests the footprint against the scan; and
-    recovers from an unsafe command by slowing down, turning in place to face the goal
-    or backing up (:func:`lflh_drake.planner.safety.decide`). It also turns in place
-    when the goal's bearing is more than 60 deg off, until it is within 10 deg.
-    Discrete state: (v_cmd [m/s], omega_cmd [rad/s], mode (0 drive, 1 face the goal,
-    2 back up), x, y [m] where the current back-up began).
+    Each update picks the local goal on the path
+    (:func:`~lflh_drake.planner.local_goal.local_goal_on_path`), queries f_theta and
+    passes its command through the deployment logic of ``safety``
+    (:func:`lflh_drake.planner.safety.decide`; presets in
+    :data:`~lflh_drake.planner.safety.DEPLOYMENT_PRESETS`). Abstract state:
+    :class:`PlannerMemory`.
     """
 
     def __init__(
@@ -54,7 +72,6 @@ class LfLHPlanner(LeafSystem):
         network: PlannerNetwork,
         robot: JackalConfig = JACKAL,
         safety: SafetyConfig = SafetyConfig(),  # noqa: B008
-        lookahead: float = 1.5,
         period: float | None = None,
     ) -> None:
         super().__init__()
@@ -63,22 +80,22 @@ class LfLHPlanner(LeafSystem):
         self._network = network.eval()
         self._robot = robot
         self._safety = safety
-        self._lookahead = lookahead
         self.DeclareVectorInputPort("scan", robot.lidar.num_beams)
         self.DeclareVectorInputPort("state", 5)
         self.DeclareAbstractInputPort("global_path", AbstractValue.Make(np.zeros((0, 2))))
         self._costmap_port = self.DeclareAbstractInputPort(
             "costmap", AbstractValue.Make(OccupancyGrid())
         )
-        state_index = self.DeclareDiscreteState(5)
-        self.DeclarePeriodicDiscreteUpdateEvent(
+        self._memory_index = self.DeclareAbstractState(AbstractValue.Make(PlannerMemory()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
             period or 1.0 / robot.control_rate_hz, 0.0, self._update
         )
+        memory_ticket = {self.abstract_state_ticket(self._memory_index)}
         self.DeclareVectorOutputPort(
-            "command",
-            2,
-            self._calc_command,
-            prerequisites_of_calc={self.discrete_state_ticket(state_index)},
+            "command", 2, self._calc_command, prerequisites_of_calc=memory_ticket
+        )
+        self.DeclareVectorOutputPort(
+            "branch", 1, self._calc_branch, prerequisites_of_calc=memory_ticket
         )
 
     @classmethod
@@ -87,30 +104,37 @@ class LfLHPlanner(LeafSystem):
         network, _ = load_planner(resolve_model(name_or_path, "planner"))
         return cls(network, **kwargs)
 
-    def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
+    @property
+    def safety(self) -> SafetyConfig:
+        return self._safety
+
+    def memory(self, context: Context) -> PlannerMemory:
+        """The planner's current :class:`PlannerMemory` in ``context``."""
+        return context.get_abstract_state(self._memory_index).get_value()
+
+    def _update(self, context: Context, state: State) -> None:
+        state.get_mutable_abstract_state(self._memory_index).set_value(self._decide(context))
+
+    def _decide(self, context: Context) -> PlannerMemory:
         scan = self.get_input_port(0).Eval(context)
-        state = self.get_input_port(1).Eval(context)
+        X_WB_and_velocity = self.get_input_port(1).Eval(context)
         path = self.get_input_port(2).Eval(context)
-        memory = context.get_discrete_state_vector().CopyToVector()
+        previous = self.memory(context)
         if len(path) == 0:
-            discrete_state.get_mutable_vector().SetFromVector(np.zeros(5))
-            return
+            return PlannerMemory(np.zeros(2), Branch.NO_PATH, previous.deployment)
+        safety = self._safety
+        X_WB, velocity = X_WB_and_velocity[:3], X_WB_and_velocity[3:5]
         points = scan_points_body(scan, self._robot)
-        sight = self._safety.goal_sight_half_width
-        goal_B = local_goal_on_path(path, state[:3], self._lookahead, points, sight)
-        tracking_goal_B = local_goal_on_path(
-            path, state[:3], self._safety.tracking_lookahead, points, sight
-        )
-        velocity = state[3:5]
+        sight = safety.goal_sight_half_width
+        goal_B = local_goal_on_path(path, X_WB, safety.local_goal_distance, points, sight)
+        tracking_goal_B = local_goal_on_path(path, X_WB, safety.tracking_lookahead, points, sight)
         obstacles_B = points
-        if self._costmap_port.HasValue(context):
+        if safety.check and safety.costmap_behind_lidar and self._costmap_port.HasValue(context):
             costmap = self._costmap_port.Eval(context)
             if not isinstance(costmap, OccupancyGrid):
                 raise ValueError(f"costmap must be an OccupancyGrid, got {type(costmap).__name__}")
-            nearby_W = costmap.occupied_points(
-                state[:2] - _COSTMAP_REACH, state[:2] + _COSTMAP_REACH
-            )
-            obstacles_B = np.vstack([points, blind_points_body(nearby_W, state[:3], self._robot)])
+            nearby_W = costmap.occupied_points(X_WB[:2] - _COSTMAP_REACH, X_WB[:2] + _COSTMAP_REACH)
+            obstacles_B = np.vstack([points, blind_points_body(nearby_W, X_WB, self._robot)])
 
         def propose() -> np.ndarray:
             with torch.no_grad():
@@ -120,20 +144,20 @@ class LfLHPlanner(LeafSystem):
                 return self._network(inputs)[0].numpy().astype(float)
 
         decision = decide(
-            int(round(memory[2])),
-            memory[3:5],
-            state[:3],
+            previous.deployment,
+            X_WB,
             velocity,
             obstacles_B,
             goal_B,
             propose,
-            self._safety,
+            safety,
             self._robot,
             tracking_goal_B,
         )
-        discrete_state.get_mutable_vector().SetFromVector(
-            [*decision.command, float(decision.mode), *decision.backup_origin]
-        )
+        return PlannerMemory(decision.command, decision.branch, decision.state)
 
     def _calc_command(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(context.get_discrete_state_vector().CopyToVector()[:2])
+        output.SetFromVector(self.memory(context).command)
+
+    def _calc_branch(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector([float(self.memory(context).branch)])

@@ -21,15 +21,16 @@ from lflh_drake.diagrams.closed_loop_ugv import (
     run_episode,
 )
 from lflh_drake.evaluation import RESULT_COLUMNS
+from lflh_drake.footprint import disc_distances
 from lflh_drake.metrics import clock_start_time, first_crossing_time
 from lflh_drake.navigation_monitors import (
     EpisodeMonitor,
     footprint_clearance,
-    footprint_disc_distances,
     goal_reached,
     in_collision,
     timed_out,
 )
+from lflh_drake.planner.safety import BRANCH_SHARE_COLUMNS
 from lflh_drake.robots import JACKAL
 from lflh_drake.systems.jackal_plant import JackalPlant
 from lflh_drake.worlds.barn import load_world_set
@@ -57,13 +58,13 @@ def _episode(world_set, planner_factory=make_pure_pursuit, **settings):
 
 
 def test_box_disc_distance_along_an_axis():
-    d = footprint_disc_distances([0.0, 0.0, 0.0], FOOTPRINT, [[1.0, 0.0], [0.0, -1.0]], RADIUS)
+    d = disc_distances([0.0, 0.0, 0.0], FOOTPRINT, [[1.0, 0.0], [0.0, -1.0]], RADIUS)
     np.testing.assert_allclose(d, [1.0 - 0.254 - 0.075, 1.0 - 0.215 - 0.075])
 
 
 def test_box_disc_distance_off_a_corner_is_euclidean():
     # 0.3 m past the corner in x, 0.4 m in y: 0.5 m to the corner.
-    d = footprint_disc_distances([0.0, 0.0, 0.0], FOOTPRINT, [[0.554, 0.615]], RADIUS)
+    d = disc_distances([0.0, 0.0, 0.0], FOOTPRINT, [[0.554, 0.615]], RADIUS)
     np.testing.assert_allclose(d, [0.5 - 0.075])
 
 
@@ -71,12 +72,12 @@ def test_box_disc_distance_follows_the_yaw():
     # Facing +y, the box is 0.508 m long along y: a disc 1 m ahead on y is 0.671 m away,
     # a disc 1 m to the side on x is 0.71 m away.
     X_WB = [1.0, 2.0, math.pi / 2]
-    d = footprint_disc_distances(X_WB, FOOTPRINT, [[1.0, 3.0], [0.0, 2.0]], RADIUS)
+    d = disc_distances(X_WB, FOOTPRINT, [[1.0, 3.0], [0.0, 2.0]], RADIUS)
     np.testing.assert_allclose(d, [1.0 - 0.254 - 0.075, 1.0 - 0.215 - 0.075])
 
 
 def test_disc_centre_inside_the_box_is_a_negative_distance():
-    d = footprint_disc_distances([0.0, 0.0, 0.0], FOOTPRINT, [[0.1, 0.0]], RADIUS)
+    d = disc_distances([0.0, 0.0, 0.0], FOOTPRINT, [[0.1, 0.0]], RADIUS)
     np.testing.assert_allclose(d, [-(0.254 - 0.1) - 0.075])
 
 
@@ -86,6 +87,22 @@ def test_touching_is_a_collision():
     assert in_collision([0.0, 0.0, 0.0], (0.5, 0.5), [[0.5, 0.0]], 0.25)
     assert not in_collision([0.0, 0.0, 0.0], FOOTPRINT, [[0.254 + 0.0751, 0.0]], RADIUS)
     assert footprint_clearance([0.0, 0.0, 0.0], FOOTPRINT, np.zeros((0, 2)), RADIUS) == math.inf
+
+
+def test_monitor_clearance_is_exact_off_the_corners():
+    # Discs off a corner lie farther from B than the half-diagonal plus their radius, yet
+    # can be the nearest: a square pre-filter on the centres dropped them.
+    rng = np.random.default_rng(11)
+    centres = rng.uniform(-1.2, 1.2, (400, 2))
+    plant = JackalPlant()
+    monitor = EpisodeMonitor(plant, FOOTPRINT, centres, RADIUS, [50.0, 50.0], 1.0, 10.0)
+    poses = np.column_stack([rng.uniform(-0.3, 0.3, (200, 2)), rng.uniform(-np.pi, np.pi, 200)])
+    for pose in poses:
+        exact = disc_distances(pose, FOOTPRINT, centres, RADIUS).min()
+        assert monitor.clearance(pose) == pytest.approx(exact, abs=1e-12)
+    lone_corner_disc = np.array([[0.254 + 0.2, 0.215 + 0.1]])
+    monitor = EpisodeMonitor(plant, FOOTPRINT, lone_corner_disc, RADIUS, [50.0, 50.0], 1.0, 10.0)
+    assert monitor.clearance(np.zeros(3)) == pytest.approx(math.hypot(0.2, 0.1) - RADIUS)
 
 
 def test_goal_and_timeout_checks():
@@ -231,7 +248,11 @@ def test_timeout_ends_a_run_that_stands_still(empty_world_set):
 def test_episode_result_fields(empty_world_set):
     result = _episode(empty_world_set, time_limit=1.0, world_index=0, trial=2)
     row = result.to_row()
-    assert set(row) | {"error"} == set(RESULT_COLUMNS)
+    # A planner without a branch output has no share columns; the evaluation adds the
+    # deployment, footprint and error columns.
+    assert set(row) | {"error", "deployment", "footprint", *BRANCH_SHARE_COLUMNS} == set(
+        RESULT_COLUMNS
+    )
     assert (row["world"], row["trial"], row["protocol"]) == (0, 2, "challenge")
     assert result.timeout  # 1 s is too short to arrive
     # One command per control period (25 Hz), the first at t = 0.
@@ -297,3 +318,37 @@ def test_dwa_gets_the_global_planner_and_its_costmap():
         make_local_planner("dwa", dwa_config="slow")
     with pytest.raises(ValueError, match="unknown planner kind"):
         make_local_planner("teb")
+
+
+# --------------------------------------------------------------------------- branch shares
+
+
+def test_branch_shares_by_hand():
+    from lflh_drake.diagrams.closed_loop_ugv import branch_shares
+    from lflh_drake.planner.safety import Branch
+
+    # Samples at 0, 1, 2, 3 s: the initial state (ignored), then NETWORK over [0, 1),
+    # TURN over [1, 2), NETWORK over [2, 3). The robot drives 1 m/s in x, except while
+    # turning (0.1 m).
+    times = np.array([0.0, 1.0, 2.0, 3.0])
+    logged = np.array([Branch.NO_PATH, Branch.NETWORK, Branch.TURN, Branch.NETWORK])
+    t = np.linspace(0.0, 3.0, 31)
+    x = np.where(t < 1.0, t, np.where(t < 2.0, 1.0 + 0.1 * (t - 1.0), 1.1 + (t - 2.0)))
+    states = np.column_stack([t, x, np.zeros_like(t)])
+    shares = branch_shares(times, logged, states)
+    assert shares["share_steps_network"] == pytest.approx(2 / 3)
+    assert shares["share_steps_turn"] == pytest.approx(1 / 3)
+    assert shares["share_steps_no_path"] == 0.0
+    assert shares["share_distance_network"] == pytest.approx(2.0 / 2.1)
+    assert shares["share_distance_turn"] == pytest.approx(0.1 / 2.1)
+    steps = sum(v for k, v in shares.items() if k.startswith("share_steps_"))
+    assert steps == pytest.approx(1.0)
+
+
+def test_shipped_planner_drives_an_easy_barn_world_with_the_full_deployment():
+    settings = EpisodeSettings(world_index=0, planner="lflh", weights="jackal-2.0")
+    result = run_episode(settings, load_world_set())
+    assert result.success and result.min_clearance_m > 0.0, result.reason
+    shares = result.branch_shares
+    assert sum(v for k, v in shares.items() if k.startswith("share_distance_")) == pytest.approx(1)
+    assert shares["share_distance_network"] > 0.5  # f_theta drives most of the way

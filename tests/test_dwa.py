@@ -8,6 +8,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import PortDataType
 
 from lflh_drake.dynamics import rollout
+from lflh_drake.footprint import covering_circles
 from lflh_drake.geometry import Obstacles2D, scan_from_pose
 from lflh_drake.navigation.costmap import OccupancyGrid
 from lflh_drake.navigation.dwa import (
@@ -20,7 +21,6 @@ from lflh_drake.navigation.dwa import (
     dwa_step,
     dynamic_window,
     field_half_size,
-    footprint_circles,
     footprint_clearance,
     gather_obstacle_points,
     sample_commands,
@@ -157,7 +157,7 @@ def test_sampled_commands_cover_the_window_and_include_zero():
 
 @pytest.mark.parametrize("discs", [(3, 2), (4, 3)])
 def test_footprint_discs_cover_the_box_with_a_small_bulge(discs):
-    centres, radii = footprint_circles(JACKAL.footprint, discs)
+    centres, radii = covering_circles(JACKAL.footprint, discs)
     assert centres.shape == (discs[0] * discs[1], 2)
     xs = np.linspace(-HALF_FOOTPRINT[0], HALF_FOOTPRINT[0], 41)
     ys = np.linspace(-HALF_FOOTPRINT[1], HALF_FOOTPRINT[1], 41)
@@ -189,7 +189,7 @@ def test_footprint_clearance_is_a_lower_bound_on_the_exact_box_gap():
     rim = np.linspace(0.0, 2 * np.pi, 32, endpoint=False)
     points = (centres[:, None] + 0.075 * np.stack([np.cos(rim), np.sin(rim)], -1)).reshape(-1, 2)
     field = ObstacleField(points, [0.0, 0.0], 2.5, 0.025, 0.8)
-    circles = footprint_circles(JACKAL.footprint)
+    circles = covering_circles(JACKAL.footprint)
     poses = np.column_stack([rng.uniform(-1.0, 1.0, (300, 2)), rng.uniform(-np.pi, np.pi, 300)])
     estimate = footprint_clearance(poses, field, circles)
     exact = np.array([box_clearance(pose, centres, 0.075) for pose in poses])

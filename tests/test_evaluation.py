@@ -21,6 +21,7 @@ from lflh_drake.evaluation import (
     ResultsWriter,
     add_evaluate_parser,
     evaluate,
+    format_result_row,
     latest_rows,
     parse_indices,
     read_results,
@@ -119,8 +120,9 @@ def test_resume_skips_finished_rows_and_retries_errors(lflh, test_planners, tmp_
 
     # An interrupted run: the last row was never written, another ended in an error.
     lines = (out / "results.csv").read_text().splitlines(keepends=True)
-    errored = lines[1].split(",")
-    errored = ",".join(errored[:2] + [""] * (len(RESULT_COLUMNS) - 3) + ["RuntimeError: boom\n"])
+    world, trial = (int(v) for v in lines[1].split(",")[:2])
+    errored = format_result_row({"world": world, "trial": trial, "error": "RuntimeError: boom"})
+    assert read_results_text(lines[0] + errored)[0]["error"] == "RuntimeError: boom"
     (out / "results.csv").write_text("".join([lines[0], errored, *lines[2:-1]]))
     assert lflh(argv) == 0
     rows = latest_rows(read_results(out / "results.csv"))
@@ -129,6 +131,98 @@ def test_resume_skips_finished_rows_and_retries_errors(lflh, test_planners, tmp_
     summary = json.loads((out / "summary.json").read_text())
     assert summary["runs"] == 4 and summary["skipped_done_runs"] == 2
     assert summary["new_runs"] == 2 and summary["errors"] == 0
+
+
+def read_results_text(text):
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "results.csv"
+        path.write_text(text)
+        return read_results(path)
+
+
+def _raising_planner():
+    raise RuntimeError("boom")
+
+
+def test_runs_that_raise_count_as_failures(tmp_path):
+    summary = evaluate(
+        worlds="barn",
+        indices=[0, 1],
+        out_dir=tmp_path,
+        time_limit=2.0,
+        progress=False,
+        planner_factory=_raising_planner,
+        global_planner_factory=make_straight_line_global_planner,
+    )
+    assert summary["runs"] == 2 and summary["errors"] == 2 and summary["worlds"] == 2
+    assert summary["success_rate"] == 0.0 and summary["barn_score"] == 0.0
+    assert summary["error_rate"] == 1.0 and summary["paper_time_infinite"]
+    rows = read_results(tmp_path / "results.csv")
+    assert all(row["error"] == "RuntimeError: boom" for row in rows)
+
+
+def test_resume_refuses_other_deployments_weights_or_footprints(tmp_path, monkeypatch):
+    from lflh_drake import evaluation
+
+    calls = []
+    monkeypatch.setattr(evaluation, "_run_tasks", lambda tasks, *a: calls.append(tasks) or [])
+    out = tmp_path / "eval"
+    options = {"planner": "lflh", "indices": "0", "out_dir": out, "progress": False}
+    first = evaluate(**options, deployment="authors", deployment_config={"horizon": 0.3})
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["deployment"] == "authors"
+    assert settings["deployment_config"] == {"horizon": 0.3}
+    assert settings["deployment_resolved"]["horizon"] == 0.3
+    assert len(settings["weights_sha256"]) == 64
+    assert first["settings"]["footprint"] == "barn"
+    for change, key in (
+        ({"deployment": "full", "deployment_config": {"horizon": 0.3}}, "deployment"),
+        ({"deployment": "authors", "deployment_config": {"horizon": 0.2}}, "deployment_config"),
+        (
+            {
+                "deployment": "authors",
+                "deployment_config": {"horizon": 0.3},
+                "weights": "jackal-1.0",
+            },
+            "weights_sha256",
+        ),
+        (
+            {"deployment": "authors", "deployment_config": {"horizon": 0.3}, "footprint": "outer"},
+            "footprint",
+        ),
+    ):
+        with pytest.raises(EvaluationError, match=f"other settings.*{key}"):
+            evaluate(**options, **change)
+    with pytest.raises(EvaluationError, match="unknown SafetyConfig field 'horizn'"):
+        evaluate(**options, deployment_config={"horizn": 1.0}, deployment="authors")
+
+
+def test_deployment_config_file_from_the_command_line(lflh, tmp_path, monkeypatch, capsys):
+    from lflh_drake import evaluation
+
+    monkeypatch.setattr(evaluation, "_run_tasks", lambda tasks, *a: [])
+    config = tmp_path / "no_tracking.toml"
+    config.write_text("tracking_speeds = []\nstandstill_speed = 0.0\n")
+    out = tmp_path / "eval"
+    argv = ["evaluate", "--planner", "lflh", "--indices", "0", "--quiet", "--out", str(out)]
+    assert lflh([*argv, "--deployment-config", str(config)]) == 0
+    settings = json.loads((out / "settings.json").read_text())
+    assert settings["deployment"] == "full"
+    assert settings["deployment_config"] == {"standstill_speed": 0.0, "tracking_speeds": []}
+    config.write_text("tracking_speed = 1\n")
+    assert lflh([*argv, "--deployment-config", str(config)]) == 2
+    err = capsys.readouterr().err
+    assert "no_tracking.toml" in err and "tracking_speed" in err
+
+
+def test_a_results_file_of_other_columns_is_refused(tmp_path):
+    path = tmp_path / "results.csv"
+    path.write_text("world,trial,success\n0,0,1\n")
+    with pytest.raises(EvaluationError, match="columns"):
+        ResultsWriter(path)
 
 
 def test_torn_last_line_is_ignored_and_terminated(tmp_path):

@@ -119,22 +119,47 @@ def test_summary_by_hand():
         _run(1, False, 3.0, 0.0, collision=True),
         _run(1, True, 30.0, 0.2),
         _run(2, False, 100.0, 0.0, timeout=True),
-        _run(2, None, error="RuntimeError: boom"),  # not a planner result: left out
+        _run(2, None, error="RuntimeError: boom"),  # a failure with score 0
     ]
     summary = summarize_runs(runs)
     assert summary["runs"] == 6 and summary["valid_runs"] == 5 and summary["errors"] == 1
     assert summary["successes"] == 3 and summary["collisions"] == 1 and summary["timeouts"] == 1
     assert summary["worlds"] == 3
-    assert summary["success_rate"] == pytest.approx(0.6)
+    assert summary["success_rate"] == pytest.approx(0.5)
+    assert summary["collision_rate"] == pytest.approx(1 / 6)
+    assert summary["error_rate"] == pytest.approx(1 / 6)
     assert summary["time_mean_s"] == pytest.approx(20.0)
     assert summary["time_std_s"] == pytest.approx(np.std([10.0, 20.0, 30.0]))
-    # Mean over worlds of the mean over runs: (0.4 + 0.1 + 0.0) / 3.
+    # Mean over worlds of the mean over runs: (0.4 + 0.1 + (0.0 + 0.0) / 2) / 3.
     assert summary["barn_score"] == pytest.approx(0.5 / 3)
     assert summary["paper_time"] == "20.0 ± 8.2"
 
 
-def test_summary_of_errors_only_has_no_rates():
-    summary = summarize_runs([_run(0, None, error="x")])
+def test_a_world_whose_runs_all_errored_stays_in_the_denominator():
+    summary = summarize_runs([_run(0, None, error="x"), _run(1, True, 10.0, 0.5)])
+    assert summary["worlds"] == 2 and summary["errors"] == 1
+    assert summary["success_rate"] == 0.5 and summary["barn_score"] == pytest.approx(0.25)
+    # Most runs errored: the Table I cell is infinite, as for any failure.
+    summary = summarize_runs(
+        [_run(0, None, error="x"), _run(0, None, error="y"), _run(1, True, 9.0)]
+    )
+    assert summary["paper_time_infinite"] and summary["success_rate"] == pytest.approx(1 / 3)
+    assert per_world_mean_time([_run(0, None, error="x")]) == {
+        0: pytest.approx(math.nan, nan_ok=True)
+    }
+
+
+def test_summary_means_the_branch_shares():
+    runs = [
+        {**_run(0, True, 10.0, 0.5), "share_steps_network": 0.8, "share_steps_turn": 0.2},
+        {**_run(1, True, 10.0, 0.5), "share_steps_network": 0.6, "share_steps_turn": math.nan},
+    ]
+    shares = summarize_runs(runs)["branch_shares"]
+    assert shares == {"share_steps_network": pytest.approx(0.7), "share_steps_turn": 0.2}
+
+
+def test_summary_of_no_runs_has_no_rates():
+    summary = summarize_runs([])
     assert summary["success_rate"] is None and summary["barn_score"] is None
 
 

@@ -6,7 +6,7 @@ from lflh_drake.geometry import Obstacles2D, scan_from_pose, signed_distance_to_
 from lflh_drake.robots import JACKAL, LidarConfig
 from lflh_drake.synthesis import (
     SynthesisConfig,
-    local_goal,
+    plan_local_goal,
     sample_random_obstacles,
     synthesize_plan,
 )
@@ -21,8 +21,11 @@ def _straight_plan(speed=1.0):
 
 def test_local_goal_is_the_first_point_far_enough_along_the_plan():
     plan = _straight_plan(1.0)  # 0.02 m per sample
-    np.testing.assert_allclose(local_goal(plan, 1.5), [1.5, 0.0], atol=1e-9)
-    np.testing.assert_allclose(local_goal(plan, 10.0), plan[-1, :2])
+    goal = plan_local_goal(plan, 1.5)
+    first_beyond = np.flatnonzero(np.hypot(plan[:, 0], plan[:, 1]) > 1.5)[0]
+    np.testing.assert_allclose(goal, plan[first_beyond, :2])
+    assert 1.5 < goal[0] <= 1.52 + 1e-9 and goal[1] == 0.0
+    np.testing.assert_allclose(plan_local_goal(plan, 10.0), plan[-1, :2])
 
 
 def test_filter_drops_sets_that_come_within_the_clearance():

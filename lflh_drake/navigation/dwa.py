@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from lflh_drake.dynamics import STATE_SIZE, rollout
+from lflh_drake.footprint import covering_circles
 from lflh_drake.navigation.costmap import OccupancyGrid, distance_transform, scan_endpoints
 from lflh_drake.navigation.global_planner import path_ahead
 from lflh_drake.robots import JACKAL, JackalConfig, LidarConfig
@@ -59,8 +60,8 @@ class DwaConfig:
     (``JackalConfig.footprint``, 0.508 x 0.430 m, already ~4 cm per side larger than the
     0.42 x 0.33 m that BARN's config pads by 0.1 m, so 0.05 m here gives about the same
     padded box). Clearances are lower bounds, short of the truth by up to the disc bulge
-    (:func:`footprint_circles`) plus ``2 sqrt(2) grid_resolution``, so the real margin is
-    a few cm larger still. Lengths in m, times in s, angles in rad.
+    (:func:`lflh_drake.footprint.covering_circles`) plus ``2 sqrt(2) grid_resolution``,
+    so the real margin is a few cm larger still. Lengths in m, times in s, angles in rad.
     """
 
     max_linear_velocity: float = 0.5  # m/s (max_vel_x)
@@ -237,31 +238,6 @@ class ObstacleField:
         return self._bound[np.where(inside, ix * n + iy, n * n)]
 
 
-def footprint_circles(
-    footprint: tuple[float, float], discs: tuple[int, int] = (4, 3)
-) -> tuple[np.ndarray, np.ndarray]:
-    """Discs on a grid (``discs[0]`` along x by ``discs[1]`` along y) that cover a
-    footprint box centred on B.
-
-    Each disc circumscribes one of the equal sub-boxes, so the union covers the box
-    exactly at its corners and bulges past its sides by at most r - (sub-box half-side):
-    3 cm with 4 x 3 discs on the Jackal's 0.508 x 0.430 m box, 5 cm with 3 x 2.
-
-    Returns:
-        centres p_BC (n, 2) in B (m) and radii (n,) (m).
-    """
-    length, width = footprint
-    if not (length > 0.0 and width > 0.0):
-        raise ValueError(f"footprint must be positive (length, width), got {footprint}")
-    if discs[0] < 1 or discs[1] < 1:
-        raise ValueError(f"discs must be >= 1 along each axis, got {discs}")
-    half_x, half_y = length / (2 * discs[0]), width / (2 * discs[1])
-    xs = -length / 2 + half_x * (2 * np.arange(discs[0]) + 1)
-    ys = -width / 2 + half_y * (2 * np.arange(discs[1]) + 1)
-    centres = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
-    return centres, np.full(centres.shape[0], math.hypot(half_x, half_y))
-
-
 def footprint_clearance(
     poses: np.ndarray, field: ObstacleField, circles: tuple[np.ndarray, np.ndarray]
 ) -> np.ndarray:
@@ -405,7 +381,7 @@ def evaluate_arcs(
     """
     duration = config.sim_time if duration is None else duration
     num_steps = max(1, int(round(duration / config.sim_step)))
-    circles = footprint_circles(robot.footprint, config.footprint_discs)
+    circles = covering_circles(robot.footprint, config.footprint_discs)
     current_clearance = float(footprint_clearance(state[:3], field, circles))
     states = rollout(
         np.broadcast_to(state, (commands.shape[0], STATE_SIZE)),

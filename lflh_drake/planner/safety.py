@@ -1,52 +1,103 @@
-"""Deployment logic of the learned planner: HLSD-style safety check and recoveries.
+"""How the learned planner is deployed: the HLSD-style safety check and the recoveries.
 
-Before a command is sent, it is rolled forward over ``horizon`` seconds with the plant's
-own dynamics (:func:`lflh_drake.dynamics.held_command_rollout`) and the Jackal's padded
-footprint is tested against the scan's hit points (and remembered obstacles behind the
-LiDAR, :func:`blind_points_body`) at every rolled-out pose. :func:`decide` wraps f_theta
-in a small state machine: slow down, track the global path, turn to face the local goal
-(in place or on a short arc) or back up. :func:`local_goal_on_path` keeps the local goal
-in sight.
+Before a command is sent, it is rolled forward with the plant's own dynamics
+(:func:`lflh_drake.dynamics.held_command_rollout`) and the padded footprint is tested
+against the scan's hit points (and, optionally, remembered obstacles behind the LiDAR,
+:func:`blind_points_body`) at poses spaced so that the robot neither travels nor turns
+far between two of them. :func:`decide` wraps f_theta in a small state machine: slow
+down, track the global path, turn to face the local goal (in place or on a short arc)
+or back up. Every control step ends in one :class:`Branch`, which the closed loop logs.
 
-Measured on BARN (challenge protocol, shipped ``jackal-2.0``, one trial per world), each
-part added to the authors' deployment (turn in place / back up for one step):
-
-=====================================  =============================  ==================
-change                                 29 worlds where it timed out   worlds 0:300:5
-=====================================  =============================  ==================
-none (one-step recoveries)             success 0.03                   (0.70 on 0:300:30)
-local goal kept in sight               0.48                           -
-+ committed recoveries                 0.66                           0.87, 2 collisions
-+ costmap cells behind the LiDAR        -                              0.87, 0 collisions
-+ arcs toward the goal, path tracking   14 of the 16 still failing     0.97, score 0.412
-arcs at 0.3 m/s instead of 0.15        -                              0.98, score 0.423
-a standstill hands over to tracking    -                              (all 300: 0.997,
-                                                                      score 0.438, from
-                                                                      0.973, 0.418)
-=====================================  =============================  ==================
+:data:`DEPLOYMENT_PRESETS` names three deployments (``lflh evaluate --deployment``):
+``network`` (f_theta alone), ``authors`` (the authors' code, field notes sec. 3) and
+``full`` (this module's defaults); any :class:`SafetyConfig` field can be overridden from
+a file (:func:`deployment_config`). What each part buys is measured by
+``benchmarks/bench_deployment_ablation.py``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+import dataclasses
+import json
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from enum import IntEnum
+from pathlib import Path
 
 import numpy as np
 
 from lflh_drake.dynamics import held_command_rollout
+from lflh_drake.footprint import contains_points, to_body_frame
+from lflh_drake.planner.local_goal import LOCAL_GOAL_DISTANCE
 from lflh_drake.robots import JACKAL, JackalConfig
 
 _MAX_HORIZON = 10.0  # s, bounds the rollout of a near-zero speed
+_MAX_CHECKED_POSES = 256  # bounds the check's cost for slow, fast-turning commands
+
+
+class Branch(IntEnum):
+    """What the deployed planner sent in one control step."""
+
+    NETWORK = 0  # f_theta's command as is
+    SLOWED = 1  # f_theta's command scaled down, v and omega alike: the same arc, slower
+    PATH_TRACKING = 2  # pure pursuit of the global path
+    TURN = 3  # turning in place toward the local goal
+    ARC_TURN = 4  # turning toward the local goal on a short arc, backward or forward
+    BACK_UP = 5
+    STOP = 6  # nothing was safe
+    NO_PATH = 7  # no global path yet
+
+    @property
+    def label(self) -> str:
+        """The branch's name in results columns (``share_steps_<label>``)."""
+        return self.name.lower()
+
+
+BRANCH_SHARE_COLUMNS = tuple(
+    f"share_{kind}_{branch.label}" for kind in ("steps", "distance") for branch in Branch
+)
+"""Results columns: the fraction of control steps, then of distance, in each branch."""
+
+
+class Mode(IntEnum):
+    """What the state machine is committed to between control steps."""
+
+    DRIVE = 0
+    FACE_GOAL = 1
+    BACK_UP = 2
+
+
+@dataclass(frozen=True)
+class DeploymentState:
+    """The planner's memory between control steps.
+
+    ``backup_origin``: (x, y) in W where the current back-up began; ``turn_sign``: +1 to
+    turn left, -1 right, kept while a recovery turn lasts so that a goal straight behind
+    does not flip the turn back and forth.
+    """
+
+    mode: Mode = Mode.DRIVE
+    backup_origin: tuple[float, float] = (math.nan, math.nan)
+    turn_sign: float = 1.0
 
 
 @dataclass(frozen=True)
 class SafetyConfig:
+    """Every number of the deployment around f_theta (m, s, rad). Defaults: ``full``."""
+
+    # False: f_theta's command is sent as is, every step (no check, no recovery).
+    check: bool = True
     horizon: float = 0.5  # s of rolled-out motion checked
     # ... or longer, so that a slow command is checked over at least this much travel (m):
     # otherwise creeping at a few cm/s always looks safe and the robot wedges itself
     # against an obstacle.
     min_travel: float = 0.3
-    step: float = 0.05  # s between checked poses
+    step: float = 0.05  # s between checked poses, at most
+    # ... and closer still, so that between two checked poses the robot travels at most
+    # ``max_pose_travel`` (m) and turns at most ``max_pose_rotation`` (rad).
+    max_pose_travel: float = 0.02
+    max_pose_rotation: float = float(np.deg2rad(3.0))
     # m added to each side of the (already conservative) footprint; BARN's narrowest
     # gaps leave ~0.45 m, so more padding would stop the robot at every one of them.
     padding: float = 0.0
@@ -55,8 +106,12 @@ class SafetyConfig:
     recovery_turn_rate: float = 1.5  # rad/s when turning in place
     backup_speed: float = -0.2  # m/s
     backup_distance: float = 0.25  # m reversed before the robot turns to the goal again
+    # True: a recovery lasts until done (facing the goal, ``backup_distance`` reversed);
+    # False: one control step, then f_theta is asked again (the authors' code).
+    commit_recoveries: bool = True
     # Where turning in place sweeps a corner into an obstacle, the turn toward the goal
     # is tried on arcs backward, then forward, at this speed (m/s): a three-point turn.
+    # 0: no arcs.
     recovery_arc_speed: float = 0.3
     # When no slowed-down f_theta command is safe, track the global path itself at these
     # speeds (m/s; pure pursuit of the path point ``tracking_lookahead`` m ahead) before
@@ -66,14 +121,158 @@ class SafetyConfig:
     tracking_lookahead: float = 0.5  # m
     # f_theta's command counts as standing still below both (m/s, rad/s): then the robot
     # tracks the path instead. Behaviour cloning can learn "keep the current velocity",
-    # and from rest the jackal-1.0 planner answers (0, 0) forever.
+    # and from rest a planner may answer (0, 0) forever. 0, 0: never.
     standstill_speed: float = 0.05
     standstill_turn_rate: float = 0.1
-    turn_in_place_above: float = np.deg2rad(60.0)  # rad heading error to the local goal
-    turn_in_place_until: float = np.deg2rad(10.0)  # rad
+    turn_in_place_above: float = float(np.deg2rad(60.0))  # rad heading error to the goal
+    turn_in_place_until: float = float(np.deg2rad(10.0))  # rad
+    local_goal_distance: float = LOCAL_GOAL_DISTANCE  # m (what f_theta was trained with)
     # The local goal is pulled back along the path until the straight line to it clears
     # the scan's hit points by this much (m); None keeps the first point past lookahead.
     goal_sight_half_width: float | None = 0.1
+    # Check turns and back-ups also against costmap cells behind the LiDAR's view.
+    costmap_behind_lidar: bool = True
+
+    def __post_init__(self) -> None:
+        positive = ("horizon", "step", "max_pose_travel", "max_pose_rotation")
+        non_negative = (
+            "min_travel",
+            "padding",
+            "recovery_turn_rate",
+            "backup_distance",
+            "recovery_arc_speed",
+            "tracking_lookahead",
+            "standstill_speed",
+            "standstill_turn_rate",
+            "turn_in_place_until",
+            "local_goal_distance",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"SafetyConfig.{name} must be > 0, got {getattr(self, name)}")
+        for name in non_negative:
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"SafetyConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not self.backup_speed < 0.0:
+            raise ValueError(f"SafetyConfig.backup_speed must be < 0, got {self.backup_speed}")
+        if not self.slow_down_factors or not all(0.0 < f <= 1.0 for f in self.slow_down_factors):
+            raise ValueError(
+                "SafetyConfig.slow_down_factors must be a non-empty list of fractions in "
+                f"(0, 1], got {self.slow_down_factors}"
+            )
+        if any(not s > 0.0 for s in self.tracking_speeds):
+            raise ValueError(
+                f"SafetyConfig.tracking_speeds must be > 0, got {self.tracking_speeds}"
+            )
+        if not self.turn_in_place_above >= self.turn_in_place_until:
+            raise ValueError("SafetyConfig needs turn_in_place_above >= turn_in_place_until")
+        if self.goal_sight_half_width is not None and not self.goal_sight_half_width > 0.0:
+            raise ValueError("SafetyConfig.goal_sight_half_width must be > 0 or null")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+DEPLOYMENT_PRESETS: dict[str, SafetyConfig] = {
+    "network": SafetyConfig(check=False, goal_sight_half_width=None),
+    # Field notes sec. 3: local goal 1.5 m ahead on the path, turn in place above 60 deg
+    # until under 10 deg, the command rolled forward 0.2 s and tested against the scan;
+    # when unsafe turn in place, then back up at -0.2 m/s, one step at a time.
+    "authors": SafetyConfig(
+        horizon=0.2,
+        min_travel=0.0,
+        slow_down_factors=(1.0,),
+        commit_recoveries=False,
+        recovery_arc_speed=0.0,
+        tracking_speeds=(),
+        standstill_speed=0.0,
+        standstill_turn_rate=0.0,
+        goal_sight_half_width=None,
+        costmap_behind_lidar=False,
+    ),
+    "full": SafetyConfig(),
+}
+DEFAULT_DEPLOYMENT = "full"
+
+
+class DeploymentConfigError(ValueError):
+    """A bad ``--deployment`` preset or ``--deployment-config`` file: a one-line message."""
+
+
+def read_deployment_overrides(path: str | Path) -> dict:
+    """The ``SafetyConfig`` field overrides in a ``.json`` or ``.toml`` file (a flat table
+    of field = value), checked against the fields."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise DeploymentConfigError(f"{path}: cannot read ({error.strerror})") from None
+    try:
+        if path.suffix.lower() == ".toml":
+            import tomllib
+
+            overrides = tomllib.loads(text)
+        else:
+            overrides = json.loads(text)
+    except ValueError as error:
+        raise DeploymentConfigError(
+            f"{path}: not valid {path.suffix or 'JSON'} ({error})"
+        ) from None
+    if not isinstance(overrides, dict):
+        raise DeploymentConfigError(f"{path}: expected a table of SafetyConfig fields")
+    _coerce_overrides(overrides, str(path))
+    return overrides
+
+
+def _coerce_overrides(overrides: Mapping, source: str) -> dict:
+    fields = {f.name: f for f in dataclasses.fields(SafetyConfig)}
+    defaults = SafetyConfig()
+    coerced = {}
+    for name, value in overrides.items():
+        if name not in fields:
+            raise DeploymentConfigError(
+                f"{source}: unknown SafetyConfig field {name!r}; expected one of "
+                f"{', '.join(sorted(fields))}"
+            )
+        default = getattr(defaults, name)
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+            expected = "true or false"
+        elif isinstance(default, tuple):
+            ok = isinstance(value, list | tuple) and all(
+                isinstance(v, int | float) and not isinstance(v, bool) for v in value
+            )
+            value = tuple(float(v) for v in value) if ok else value
+            expected = "a list of numbers"
+        elif name == "goal_sight_half_width":
+            ok = value is None or (isinstance(value, int | float) and not isinstance(value, bool))
+            expected = "a number or null"
+        else:
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            expected = "a number"
+        if not ok:
+            raise DeploymentConfigError(
+                f"{source}: field {name!r} must be {expected}, got {value!r}"
+            )
+        coerced[name] = (
+            float(value) if isinstance(value, int) and not isinstance(value, bool) else value
+        )
+    return coerced
+
+
+def deployment_config(
+    preset: str = DEFAULT_DEPLOYMENT, overrides: Mapping | None = None, source: str = "overrides"
+) -> SafetyConfig:
+    """The :class:`SafetyConfig` of a preset with ``overrides`` (field -> value) applied."""
+    if preset not in DEPLOYMENT_PRESETS:
+        raise DeploymentConfigError(
+            f"unknown deployment {preset!r}; expected one of {', '.join(DEPLOYMENT_PRESETS)}"
+        )
+    coerced = _coerce_overrides(dict(overrides or {}), source)
+    try:
+        return dataclasses.replace(DEPLOYMENT_PRESETS[preset], **coerced)
+    except ValueError as error:
+        raise DeploymentConfigError(f"{source}: {error}") from None
 
 
 def scan_points_body(scan: np.ndarray, robot: JackalConfig = JACKAL) -> np.ndarray:
@@ -87,19 +286,6 @@ def scan_points_body(scan: np.ndarray, robot: JackalConfig = JACKAL) -> np.ndarr
     return p_BS + ranges[:, None] * np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
-def _in_body_frame(points_W: np.ndarray, X_WB: np.ndarray) -> np.ndarray:
-    """(K, 2) world-frame points expressed in the body frame B: R_WB^T (p_W - p_WB)."""
-    offsets = np.asarray(points_W, dtype=float).reshape(-1, 2) - X_WB[:2]
-    cos_yaw, sin_yaw = np.cos(X_WB[2]), np.sin(X_WB[2])
-    return np.stack(
-        [
-            cos_yaw * offsets[:, 0] + sin_yaw * offsets[:, 1],
-            -sin_yaw * offsets[:, 0] + cos_yaw * offsets[:, 1],
-        ],
-        axis=1,
-    )
-
-
 def blind_points_body(
     points_W: np.ndarray, X_WB: np.ndarray, robot: JackalConfig = JACKAL
 ) -> np.ndarray:
@@ -107,63 +293,11 @@ def blind_points_body(
     keeping only those the LiDAR cannot see: behind its field of view. A back-up or a
     turn in place sweeps the rear corners through that sector, and what the robot saw
     there on its way in is all it knows of it."""
-    points_B = _in_body_frame(points_W, X_WB)
+    points_B = to_body_frame(points_W, X_WB)
     from_sensor = points_B - np.asarray(robot.lidar.p_BS)
     angles = np.arctan2(from_sensor[:, 1], from_sensor[:, 0])
     blind = (angles < robot.lidar.angle_min) | (angles > robot.lidar.angle_max)
     return points_B[blind]
-
-
-def local_goal_on_path(
-    path_W: np.ndarray,
-    X_WB: np.ndarray,
-    lookahead: float,
-    scan_points_B: np.ndarray | None = None,
-    sight_half_width: float | None = 0.1,
-) -> np.ndarray:
-    """The local goal in the body frame B: the first path point more than ``lookahead``
-    (m) from the robot (the path's last point if none is that far).
-
-    With ``scan_points_B``, a goal hidden behind obstacles is pulled back along the path
-    to the farthest point up to it that the robot sees in a straight line, i.e. no hit
-    point lies within ``sight_half_width`` of the segment to it (None: no pulling back).
-    Where the path bends around a cylinder, the first point past ``lookahead`` is often
-    behind it.
-    """
-    path_W = np.asarray(path_W, dtype=float)[:, :2]
-    distances = np.linalg.norm(path_W - X_WB[:2], axis=1)
-    # Start from the path point nearest the robot so points behind it are skipped.
-    nearest = int(np.argmin(distances))
-    beyond = np.nonzero(distances[nearest:] > lookahead)[0]
-    last = nearest + beyond[0] if beyond.size else len(path_W) - 1
-    goals_B = _in_body_frame(path_W[nearest : last + 1], X_WB)
-    if scan_points_B is None or sight_half_width is None or len(scan_points_B) == 0:
-        return goals_B[-1]
-    lengths = np.linalg.norm(goals_B, axis=1)
-    directions = goals_B / np.maximum(lengths, 1e-9)[:, None]
-    along = scan_points_B @ directions.T  # (M, C)
-    across = np.abs(scan_points_B @ np.stack([-directions[:, 1], directions[:, 0]], axis=1).T)
-    blocked = ((along > 0.0) & (along < lengths) & (across < sight_half_width)).any(axis=0)
-    visible = np.flatnonzero(~blocked & (lengths > 1e-6))
-    return goals_B[visible[-1]] if visible.size else goals_B[-1]
-
-
-def footprint_hits(
-    points_B0: np.ndarray, poses_B0: np.ndarray, robot: JackalConfig, padding: float
-) -> np.ndarray:
-    """(P,) whether the padded footprint at each pose (x, y, yaw in the start frame B0)
-    contains any of the points (M, 2) given in B0."""
-    if points_B0.shape[0] == 0:
-        return np.zeros(poses_B0.shape[0], dtype=bool)
-    half_length = robot.footprint[0] / 2.0 + padding
-    half_width = robot.footprint[1] / 2.0 + padding
-    offsets = points_B0[None, :, :] - poses_B0[:, None, :2]
-    cos_yaw = np.cos(poses_B0[:, 2])[:, None]
-    sin_yaw = np.sin(poses_B0[:, 2])[:, None]
-    along = cos_yaw * offsets[..., 0] + sin_yaw * offsets[..., 1]
-    across = -sin_yaw * offsets[..., 0] + cos_yaw * offsets[..., 1]
-    inside = (np.abs(along) <= half_length) & (np.abs(across) <= half_width)
-    return inside.any(axis=1)
 
 
 def check_horizons(commands: np.ndarray, config: SafetyConfig = SafetyConfig()) -> np.ndarray:  # noqa: B008
@@ -174,6 +308,30 @@ def check_horizons(commands: np.ndarray, config: SafetyConfig = SafetyConfig()) 
     return np.where(speed > 1e-3, np.maximum(config.horizon, stretched), config.horizon)
 
 
+def checked_pose_count(
+    commands: np.ndarray,
+    velocity: np.ndarray,
+    horizons: np.ndarray,
+    config: SafetyConfig = SafetyConfig(),  # noqa: B008
+) -> int:
+    """Poses per rollout so that, for every command, consecutive poses are at most
+    ``step`` apart in time, ``max_pose_travel`` in distance and ``max_pose_rotation`` in
+    yaw. Speeds move between the current and the commanded one, so these bound them."""
+    commands = np.atleast_2d(np.asarray(commands, dtype=float))
+    speed = np.maximum(np.abs(commands[:, 0]), abs(float(velocity[0])))
+    rate = np.maximum(np.abs(commands[:, 1]), abs(float(velocity[1])))
+    needed = np.max(
+        np.maximum.reduce(
+            [
+                horizons / config.step,
+                speed * horizons / config.max_pose_travel,
+                rate * horizons / config.max_pose_rotation,
+            ]
+        )
+    )
+    return int(min(max(math.ceil(needed - 1e-9), 1), _MAX_CHECKED_POSES))
+
+
 def commands_are_safe(
     commands: np.ndarray,
     velocity: np.ndarray,
@@ -182,26 +340,21 @@ def commands_are_safe(
     robot: JackalConfig = JACKAL,
 ) -> np.ndarray:
     """(K,) whether each held command, rolled forward from the current (v, omega) over
-    its :func:`check_horizons`, keeps the padded footprint clear of every scan point.
-
-    Every command is checked at the same number of poses (``horizon / step``), so a slow
-    command's longer horizon is checked with proportionally wider spacing in time but
-    no wider in distance.
-    """
+    its :func:`check_horizons`, keeps the padded footprint clear of every scan point at
+    :func:`checked_pose_count` poses."""
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
-    num_poses = max(1, int(round(config.horizon / config.step)))
+    horizons = check_horizons(commands, config)
+    num_poses = checked_pose_count(commands, velocity, horizons, config)
     start = np.array([0.0, 0.0, 0.0, velocity[0], velocity[1]])
-    states = held_command_rollout(
-        start, commands, check_horizons(commands, config), num_poses, robot
-    )
+    states = held_command_rollout(start, commands, horizons, num_poses, robot)
     poses = states[..., :3].reshape(-1, 3)
     # Only points the footprint can reach matter; the rest cost time at every pose.
     reach = np.max(np.hypot(poses[:, 0], poses[:, 1])) + np.hypot(*robot.footprint) / 2.0
     points = scan_points_B[
         np.hypot(scan_points_B[:, 0], scan_points_B[:, 1]) <= reach + config.padding
     ]
-    hits = footprint_hits(points, poses, robot, config.padding).reshape(len(commands), num_poses)
-    return ~hits.any(axis=1)
+    hits = contains_points(points, poses, robot.footprint, config.padding)
+    return ~hits.reshape(len(commands), num_poses).any(axis=1)
 
 
 def command_is_safe(
@@ -224,27 +377,22 @@ def pure_pursuit(goal_B: np.ndarray, speeds: np.ndarray) -> np.ndarray:
     return np.stack([speeds, speeds * curvature], axis=1)
 
 
-DRIVE, FACE_GOAL, BACK_UP = 0, 1, 2  # deployment modes, kept in the planner's state
-
-
 @dataclass(frozen=True)
 class Decision:
-    """One control step of the deployed planner.
-
-    ``reason``: ``"planner"`` (f_theta's command), ``"slow"`` (f_theta's, slowed down),
-    ``"track"`` (following the global path),
-    ``"turn"`` (turning in place toward the local goal), ``"backup"`` or ``"stop"``.
-    """
+    """One control step of the deployed planner: the command sent, its branch, and the
+    memory for the next step."""
 
     command: np.ndarray
-    mode: int
-    reason: str
-    backup_origin: np.ndarray  # (x, y) in W where the current back-up began
+    branch: Branch
+    state: DeploymentState = field(default_factory=DeploymentState)
+
+
+def _sign(value: float) -> float:
+    return 1.0 if value >= 0.0 else -1.0
 
 
 def decide(
-    mode: int,
-    backup_origin: np.ndarray,
+    state: DeploymentState,
     X_WB: np.ndarray,
     velocity: np.ndarray,
     scan_points_B: np.ndarray,
@@ -256,67 +404,82 @@ def decide(
 ) -> Decision:
     """The deployment logic around f_theta, as a small state machine.
 
-    - ``DRIVE``: f_theta's command (``propose()``), tried at ``slow_down_factors`` of its
-      speed; the first that passes the safety check is sent (a command that stands
-      still counts as none). If none does, pure pursuit
-      of ``tracking_goal_B`` (a path point close ahead) at ``tracking_speeds``; if that
-      is not safe either, the robot turns to face the local goal or, already facing
-      it, backs up.
+    - ``check`` off: f_theta's command (``propose()``), always.
+    - ``DRIVE``: f_theta's command, tried at ``slow_down_factors`` of its speed and turn
+      rate; the first that passes the safety check is sent (a command that stands still
+      counts as none). If none does, pure pursuit of ``tracking_goal_B`` (a path point
+      close ahead) at ``tracking_speeds``; if that is not safe either, the robot turns to
+      face the local goal or, already facing it, backs up.
     - ``FACE_GOAL`` (also entered when the goal's bearing exceeds ``turn_in_place_above``
       and left below ``turn_in_place_until``): turn in place toward the goal, or where
       that is unsafe on a short arc backward or forward; if none is safe, back up.
     - ``BACK_UP``: reverse at ``backup_speed`` until ``backup_distance`` from where it
       began, then face the goal. If reversing is unsafe, turn if that is safe, else stop.
 
-    A recovery is committed to: a one-step back-up or turn frees nothing, and f_theta,
-    asked again at once, steers straight back into the obstacle it was stopped at.
+    With ``commit_recoveries`` a recovery lasts until done: a one-step back-up or turn
+    frees nothing, and f_theta, asked again at once, steers straight back into the
+    obstacle it was stopped at. The turn's direction is chosen when a turn begins and
+    kept until it ends.
     """
+    if not config.check:
+        return Decision(np.asarray(propose(), dtype=float), Branch.NETWORK, state)
+    X_WB = np.asarray(X_WB, dtype=float)
     bearing = float(np.arctan2(goal_B[1], goal_B[0]))
     facing = abs(bearing) <= config.turn_in_place_until
-    turn_rate = np.copysign(config.recovery_turn_rate, bearing)
-    turn = np.array([0.0, turn_rate])
-    reverse_arc = np.array([-config.recovery_arc_speed, turn_rate])
-    forward_arc = np.array([config.recovery_arc_speed, turn_rate])
-    backup = np.array([config.backup_speed, 0.0])
-    origin = np.asarray(backup_origin, dtype=float)
+    mode, origin, sign = state.mode, tuple(state.backup_origin), state.turn_sign
+    here = (float(X_WB[0]), float(X_WB[1]))
 
     def safe(commands: np.ndarray) -> np.ndarray:
         return commands_are_safe(commands, velocity, scan_points_B, config, robot)
 
-    if mode == DRIVE and abs(bearing) > config.turn_in_place_above:
-        mode = FACE_GOAL
-    if mode == FACE_GOAL and facing:
-        mode = DRIVE
-    if mode == BACK_UP and np.hypot(*(X_WB[:2] - origin)) >= config.backup_distance:
-        mode = DRIVE if facing else FACE_GOAL
-    if mode == DRIVE:
+    if mode == Mode.DRIVE and abs(bearing) > config.turn_in_place_above:
+        mode, sign = Mode.FACE_GOAL, _sign(bearing)
+    if mode == Mode.FACE_GOAL and facing:
+        mode = Mode.DRIVE
+    if mode == Mode.BACK_UP and math.dist(here, origin) >= config.backup_distance:
+        mode, sign = (Mode.DRIVE, sign) if facing else (Mode.FACE_GOAL, _sign(bearing))
+    # Without committed recoveries, a recovery that f_theta's unsafe command started
+    # lasts one step; turning toward a goal far off the heading still lasts until done.
+    persistent = Mode.FACE_GOAL if mode == Mode.FACE_GOAL else Mode.DRIVE
+    if mode == Mode.DRIVE:
         proposed = np.asarray(propose(), dtype=float)
         factors = np.asarray(config.slow_down_factors, dtype=float)
         if abs(proposed[0]) < config.standstill_speed and (
             abs(proposed[1]) < config.standstill_turn_rate
         ):
             factors = factors[:0]
-        slowed = np.stack([proposed[0] * factors, np.full_like(factors, proposed[1])], axis=1)
-        reasons = ["planner" if f == 1.0 else "slow" for f in factors]
+        candidates = proposed[None, :] * factors[:, None]
+        branches = [Branch.NETWORK if f == 1.0 else Branch.SLOWED for f in factors]
         if tracking_goal_B is not None and config.tracking_speeds:
             speeds = np.asarray(config.tracking_speeds, dtype=float)
-            slowed = np.vstack([slowed, pure_pursuit(tracking_goal_B, speeds)])
-            reasons += ["track"] * len(speeds)
-        passing = np.flatnonzero(safe(slowed)) if len(slowed) else slowed[:0, 0]
-        if passing.size:
-            return Decision(slowed[passing[0]], DRIVE, reasons[passing[0]], origin)
-        mode = BACK_UP if facing else FACE_GOAL
-        origin = np.asarray(X_WB[:2], dtype=float)
-    turns = np.stack([turn, reverse_arc, forward_arc])
-    *turns_safe, backup_safe = safe(np.vstack([turns, backup]))
-    turn_safe = turns_safe[0]
-    if mode == FACE_GOAL:
-        for command, ok in zip(turns, turns_safe, strict=True):
+            candidates = np.vstack([candidates, pure_pursuit(tracking_goal_B, speeds)])
+            branches += [Branch.PATH_TRACKING] * len(speeds)
+        passing = np.flatnonzero(safe(candidates)) if len(candidates) else []
+        if len(passing):
+            return Decision(candidates[passing[0]], branches[passing[0]], DeploymentState())
+        mode, origin = (Mode.BACK_UP, here) if facing else (Mode.FACE_GOAL, origin)
+        sign = _sign(bearing)
+
+    def after(next_mode: Mode) -> DeploymentState:
+        if not config.commit_recoveries:
+            next_mode = persistent
+        return DeploymentState(next_mode, origin, sign)
+
+    turn = np.array([0.0, sign * config.recovery_turn_rate])
+    turns, turn_branches = [turn], [Branch.TURN]
+    if config.recovery_arc_speed > 0.0:
+        for speed in (-config.recovery_arc_speed, config.recovery_arc_speed):
+            turns.append(np.array([speed, sign * config.recovery_turn_rate]))
+            turn_branches.append(Branch.ARC_TURN)
+    backup = np.array([config.backup_speed, 0.0])
+    *turns_safe, backup_safe = safe(np.vstack([*turns, backup]))
+    if mode == Mode.FACE_GOAL:
+        for command, branch, ok in zip(turns, turn_branches, turns_safe, strict=True):
             if ok:
-                return Decision(command, FACE_GOAL, "turn", origin)
-        mode, origin = BACK_UP, np.asarray(X_WB[:2], dtype=float)
+                return Decision(command, branch, after(Mode.FACE_GOAL))
+        mode, origin = Mode.BACK_UP, here
     if backup_safe:
-        return Decision(backup, BACK_UP, "backup", origin)
-    if turn_safe and not facing:
-        return Decision(turn, FACE_GOAL, "turn", origin)
-    return Decision(np.zeros(2), DRIVE, "stop", origin)
+        return Decision(backup, Branch.BACK_UP, after(Mode.BACK_UP))
+    if turns_safe[0] and not facing:
+        return Decision(turn, Branch.TURN, after(Mode.FACE_GOAL))
+    return Decision(np.zeros(2), Branch.STOP, after(Mode.DRIVE))

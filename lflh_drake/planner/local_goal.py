@@ -1,0 +1,49 @@
+"""The local goal f_theta steers at: one definition for training and deployment.
+
+Synthesis takes it from each recorded plan (the plan is the path, the robot at its start)
+and deployment from the global path, so the network sees at run time the goal it was
+trained with. The authors' code: the first path point more than 1.5 m from the robot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lflh_drake.footprint import to_body_frame
+
+LOCAL_GOAL_DISTANCE = 1.5  # m, the authors' lookahead
+
+
+def local_goal_on_path(
+    path_W: np.ndarray,
+    X_WB: np.ndarray,
+    lookahead: float = LOCAL_GOAL_DISTANCE,
+    scan_points_B: np.ndarray | None = None,
+    sight_half_width: float | None = None,
+) -> np.ndarray:
+    """(2,) the local goal in the body frame B: the first path point, counted from the one
+    nearest the robot, more than ``lookahead`` (m) from the robot (else the path's last).
+
+    With ``scan_points_B`` and a ``sight_half_width`` (m), a goal hidden behind obstacles
+    is pulled back along the path to the farthest point up to it that the robot sees in
+    a straight line: no hit point lies within ``sight_half_width`` of the segment to it.
+    Where the path bends around a cylinder, the first point past ``lookahead`` is often
+    behind it. Without them (the default, and what training uses) nothing is pulled back.
+    """
+    path_W = np.asarray(path_W, dtype=float)[:, :2]
+    X_WB = np.asarray(X_WB, dtype=float)
+    distances = np.linalg.norm(path_W - X_WB[:2], axis=1)
+    # Start from the path point nearest the robot so points behind it are skipped.
+    nearest = int(np.argmin(distances))
+    beyond = np.nonzero(distances[nearest:] > lookahead)[0]
+    last = nearest + beyond[0] if beyond.size else len(path_W) - 1
+    goals_B = to_body_frame(path_W[nearest : last + 1], X_WB)
+    if scan_points_B is None or sight_half_width is None or len(scan_points_B) == 0:
+        return goals_B[-1]
+    lengths = np.linalg.norm(goals_B, axis=1)
+    directions = goals_B / np.maximum(lengths, 1e-9)[:, None]
+    along = scan_points_B @ directions.T  # (M, C)
+    across = np.abs(scan_points_B @ np.stack([-directions[:, 1], directions[:, 0]], axis=1).T)
+    blocked = ((along > 0.0) & (along < lengths) & (across < sight_half_width)).any(axis=0)
+    visible = np.flatnonzero(~blocked & (lengths > 1e-6))
+    return goals_B[visible[-1]] if visible.size else goals_B[-1]
