@@ -25,8 +25,9 @@ from lflh_drake.navigation.dwa import (
     field_half_size,
     gather_obstacle_points,
 )
+from lflh_drake.planner.local_goal import local_goal_on_path
 from lflh_drake.planner.model import load_planner, planner_inputs
-from lflh_drake.planner.safety import DRIVE, decide, local_goal_on_path, scan_points_body
+from lflh_drake.planner.safety import DeploymentState, decide, scan_points_body
 from lflh_drake.robots import JACKAL
 from lflh_drake.worlds.barn import load_world_set
 
@@ -65,7 +66,7 @@ def main() -> None:
 
             def lflh_step(state=state, scan=scan, path=path):
                 points = scan_points_body(scan)
-                goal = local_goal_on_path(path, state[:3], 1.5, points)
+                goal = local_goal_on_path(path, state[:3], 1.5, points, 0.1)
 
                 def propose(goal=goal):
                     with torch.no_grad():
@@ -74,7 +75,7 @@ def main() -> None:
                         )
                         return network(inputs)[0].numpy().astype(float)
 
-                decide(DRIVE, np.zeros(2), state[:3], state[3:], points, goal, propose)
+                decide(DeploymentState(), state[:3], state[3:], points, goal, propose)
 
             def dwa_call(state=state, scan=scan, path=path):
                 points = gather_obstacle_points(state[:3], scan, JACKAL.lidar, None, half_size)

@@ -44,7 +44,7 @@ from pathlib import Path
 
 from lflh_drake.planner.safety import BRANCH_SHARE_COLUMNS, DEPLOYMENT_PRESETS
 from lflh_drake.robots import FOOTPRINTS
-from lflh_drake.worlds.barn import WorldSet, load_world_set
+from lflh_drake.worlds.barn import BUNDLED_WORLD_SETS, WorldSet, load_world_set
 
 RESULT_COLUMNS = (
     "world",
@@ -464,6 +464,7 @@ def evaluate(
     lidar_noise_std: float | None = None,
     record: bool = False,
     progress: bool = True,
+    progress_label: str = "evaluate",
     planner_factory: Callable | None = None,
     global_planner_factory: Callable | None = None,
 ) -> dict:
@@ -487,6 +488,7 @@ def evaluate(
             Gazebo model) or ``"outer"`` (0.508 x 0.430 m, with fenders).
         time_limit, goal_tolerance: override the protocol's.
         record: write a Meshcat replay of every run under ``out_dir/replays``.
+        progress_label: the progress bar's name (``lflh compare`` names the method).
         planner_factory, global_planner_factory: custom planners, as picklable
             module-level callables (``() -> System`` and ``(goal_xy) -> System``).
 
@@ -506,7 +508,12 @@ def evaluate(
         raise EvaluationError(f"--trials must be >= 1, got {trials}")
     if workers < 1:
         raise EvaluationError(f"--workers must be >= 1, got {workers}")
-    source = None if worlds is None or str(worlds) == "barn" else str(Path(worlds).resolve())
+    if worlds is None or str(worlds) == "barn":
+        source = None
+    elif str(worlds) in BUNDLED_WORLD_SETS:
+        source = str(worlds)
+    else:
+        source = str(Path(worlds).resolve())
     _WORLD_SETS.clear()  # read the file afresh: it may have changed since a previous call
     world_set = _world_set(source)
     if indices is None or isinstance(indices, str):
@@ -579,7 +586,13 @@ def evaluate(
         for world, trial in pending
     ]
     new_rows = _run_tasks(
-        tasks, results_path, workers, progress, len(runs), len(runs) - len(pending)
+        tasks,
+        results_path,
+        workers,
+        progress,
+        len(runs),
+        len(runs) - len(pending),
+        progress_label,
     )
 
     rows = latest_rows(read_results(results_path)) if results_path.is_file() else {}
@@ -660,12 +673,18 @@ def _json_safe(value):
 
 
 def _run_tasks(
-    tasks: list[_Task], results_path: Path, workers: int, progress: bool, total: int, done: int
+    tasks: list[_Task],
+    results_path: Path,
+    workers: int,
+    progress: bool,
+    total: int,
+    done: int,
+    label: str = "evaluate",
 ) -> list[dict]:
     from tqdm import tqdm
 
     rows: list[dict] = []
-    bar = tqdm(total=total, initial=done, desc="evaluate", unit="run", disable=not progress)
+    bar = tqdm(total=total, initial=done, desc=label, unit="run", disable=not progress)
     successes = 0
 
     def finish(row: dict) -> None:
@@ -835,7 +854,10 @@ def add_evaluate_parser(subparsers: argparse._SubParsersAction) -> argparse.Argu
         "default) or outer (0.508 x 0.430 m, with fenders)",
     )
     parser.add_argument(
-        "--worlds", default="barn", help="'barn' (the bundled 300 worlds) or a world set .npz"
+        "--worlds",
+        default="barn",
+        help="'barn' (the bundled 300 worlds, for reporting), 'tuning' (96 generated worlds, "
+        "for choosing settings) or a world set .npz",
     )
     parser.add_argument(
         "--indices",

@@ -19,6 +19,9 @@ import argparse
 import time
 from pathlib import Path
 
+from lflh_drake.evaluation import add_deployment_arguments
+from lflh_drake.robots import FOOTPRINTS
+
 
 def _stage(number: int, name: str, started: float) -> None:
     print(f"[{number}/5] {name} ({time.perf_counter() - started:.0f} s elapsed)", flush=True)
@@ -47,6 +50,7 @@ def run_pipeline(args: argparse.Namespace) -> int:
         out / "hallucination",
         training=TrainingConfig(epochs=args.hallucination_epochs, seed=args.seed),
         progress=progress,
+        command=args.command,
     )
     _stage(3, "synthesize LiDAR training data", started)
     synthesize_training_set(
@@ -63,17 +67,20 @@ def run_pipeline(args: argparse.Namespace) -> int:
         out / "planner.pt",
         PlannerTrainingConfig(epochs=args.planner_epochs, seed=args.seed),
         progress=progress,
+        command=args.command,
     )
-    _stage(5, f"evaluate on BARN worlds {args.indices}", started)
+    _stage(5, f"evaluate on {args.worlds} worlds {args.indices}", started)
     summary = evaluate(
         "lflh",
-        "barn",
+        args.worlds,
         args.indices,
         trials=1,
         protocol="challenge",
         workers=args.workers,
         out_dir=out / "evaluation",
         weights=str(planner),
+        deployment=args.deployment,
+        deployment_config=args.deployment_config,
         progress=progress,
     )
     print(
@@ -87,27 +94,42 @@ def run_compare(args: argparse.Namespace) -> int:
     from lflh_drake.evaluation import evaluate
 
     out = Path(args.out)
+    lflh_label = "LfLH " + args.weights.removeprefix("jackal-")
+    lflh_folder = out / "lflh" / args.weights.removeprefix("jackal-")
+    # Each deployment gets its own folder, so comparing presets never trips the resume check.
+    variant = [args.deployment] if args.deployment != "full" or args.deployment_config else []
+    if args.deployment_config:
+        variant.append(Path(args.deployment_config).stem)
+    if variant:
+        lflh_label += f" ({', '.join(variant)})"
+        lflh_folder = lflh_folder.with_name("-".join([lflh_folder.name, *variant]))
+    lflh_options = {
+        "weights": args.weights,
+        "deployment": args.deployment,
+        "deployment_config": args.deployment_config,
+    }
     methods = [
-        ("LfLH " + args.weights.removeprefix("jackal-"), "lflh", {"weights": args.weights}),
-        ("DWA 2.0", "dwa", {"dwa_config": "fast"}),
-        ("DWA 0.5", "dwa", {"dwa_config": "barn"}),
+        (lflh_label, "lflh", lflh_options, lflh_folder),
+        ("DWA 2.0", "dwa", {"dwa_config": "fast"}, out / "dwa" / "2.0"),
+        ("DWA 0.5", "dwa", {"dwa_config": "barn"}, out / "dwa" / "0.5"),
     ]
     rows = []
-    for label, planner, options in methods:
-        folder = out / label.split()[0].lower() / label.split()[-1]
+    for label, planner, options, folder in methods:
         summary = evaluate(
             planner,
-            "barn",
+            args.worlds,
             args.indices,
             trials=1,
             protocol="challenge",
             workers=args.workers,
             out_dir=folder,
+            footprint=args.footprint,
             progress=not args.quiet,
+            progress_label=label,
             **options,
         )
         rows.append((label, summary, folder))
-    print(f"\nBARN challenge protocol, worlds {args.indices}, one trial each")
+    print(f"\n{args.worlds} worlds {args.indices}, challenge protocol, one trial each")
     # Wall time of this invocation: runs resumed from an earlier one cost nothing here.
     print(f"{'method':<16} {'success':>8} {'time (s)':>14} {'BARN score':>11} {'wall (min)':>11}")
     for label, summary, _ in rows:
@@ -141,7 +163,11 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     pipeline.add_argument("--minutes", type=float, default=10.0)
     pipeline.add_argument("--hallucination-epochs", type=int, default=60)
     pipeline.add_argument("--planner-epochs", type=int, default=30)
-    pipeline.add_argument("--indices", default="0:300:10", help="BARN worlds to evaluate")
+    pipeline.add_argument("--indices", default="0:300:10", help="worlds to evaluate")
+    pipeline.add_argument(
+        "--worlds", default="barn", help="'barn', 'tuning' or a world set .npz to evaluate on"
+    )
+    add_deployment_arguments(pipeline)
     pipeline.add_argument("--workers", type=int, default=2)
     pipeline.add_argument("--seed", type=int, default=0)
     pipeline.add_argument("--quiet", action="store_true")
@@ -150,6 +176,11 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     compare = verbs.add_parser("compare", help="shipped LfLH planner vs DWA on BARN worlds")
     compare.add_argument("--weights", default="jackal-2.0")
     compare.add_argument("--indices", default="0:300:60")
+    compare.add_argument("--worlds", default="barn", help="'barn', 'tuning' or a world set .npz")
+    compare.add_argument(
+        "--footprint", default="barn", choices=sorted(FOOTPRINTS), help="the monitor's box"
+    )
+    add_deployment_arguments(compare)
     compare.add_argument("--workers", type=int, default=2)
     compare.add_argument("--out", default="out/compare")
     compare.add_argument("--quiet", action="store_true")

@@ -304,15 +304,26 @@ def plot_per_world_times(
         if line is not None:
             fitted = line[0] * ranks_all + line[1]
             visible = fitted > 0  # a log axis cannot show a trend below zero
-            ax.plot(ranks_all[visible], fitted[visible], color=colour, linewidth=2)
+            ax.plot(
+                ranks_all[visible],
+                fitted[visible],
+                color=colour,
+                linewidth=2,
+                label=f"{result_set.label}: least-squares trend line",
+            )
     ax.set_yscale("log")
     ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
     ax.yaxis.set_minor_formatter(ticker.FuncFormatter(_minor_log_label))
-    ax.set_xlabel(f"worlds, ordered by {reference}'s mean traversal time")
+    # Name the worlds on the axis (every k-th where there are many).
+    every = max(1, math.ceil(len(order) / 30))
+    ax.set_xticks(ranks_all[::every], [str(w) for w in order[::every]], fontsize=7)
+    if every > 1 or len(order) > 12:
+        ax.tick_params(axis="x", labelrotation=90)
+    ax.set_xlabel(f"BARN world index, ordered by {reference}'s mean traversal time")
     ax.set_ylabel("mean traversal time (s)")
     ax.set_title(f"Per-world traversal time (x: no successful run, drawn at {time_cap:g} s)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="upper left")
+    ax.legend(loc="upper left", fontsize=8)
     return figure
 
 

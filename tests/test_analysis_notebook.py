@@ -55,7 +55,7 @@ def results(tmp_path_factory):
         folder.mkdir()
         _write_results(folder / "results.csv", worlds, 3, rate, mean, seed)
         specs.append({"label": label, "path": str(folder / "results.csv")})
-    # One errored row, which the tables must leave out.
+    # One errored run: a failure with score 0 in every table.
     with ResultsWriter(root / "DWA-2.0" / "results.csv") as writer:
         writer.append({"world": 299, "trial": 0, "error": "RuntimeError: boom"})
     return specs
@@ -74,7 +74,10 @@ def test_table_one_layout_and_infinity(results):
     lfh = next(line for line in lines if line.startswith("| LfH |"))
     assert "∞" in lfh
     assert "±" in next(line for line in lines if line.startswith("| LfLH |"))
-    assert len(sets[0].rows) == 30  # the errored run is left out
+    assert len(sets[0].rows) == 31  # the errored run counts
+    errored = next(row for row in sets[0].rows if row["error"])
+    assert errored["world"] == 299
+    assert sets[0].summary["errors"] == 1 and sets[0].summary["worlds"] == 11
 
 
 def test_world_order_follows_the_reference():
