@@ -95,6 +95,7 @@ from lflh_drake.geometry import Obstacles2D
 
 CollisionModel = Literal["anchor", "ellipse"]
 SolverName = Literal["sqpmethod", "ipopt"]
+FeasibilityNorm = Literal["speed", "axis"]
 
 _DEFAULT_OBSTACLE_SLOTS = {2: 10, 3: 15}
 # Relative scale of the smoothing inside norms (keeps sqrt and 1/x finite at a centre).
@@ -127,6 +128,9 @@ class EgoPlannerConfig:
     # Softplus width of the velocity/acceleration hinges, as a fraction of the limit.
     feasibility_smoothing: float = 0.02
     collision_model: CollisionModel = "anchor"
+    # "speed": hinges on |V| and |A| (the ground robot's limits); "axis": on each
+    # coordinate, as Ego-Planner's code does (the quadrotor's planner).
+    feasibility_norm: FeasibilityNorm = "speed"
     solver: SolverName = "sqpmethod"
     tolerance: float = 1e-12  # solver's stationarity tolerance
     # A solve succeeds when max |grad_x f(x*)| is below this and the Hessian is PD.
@@ -164,6 +168,10 @@ class EgoPlannerConfig:
         if self.collision_model not in ("anchor", "ellipse"):
             raise ValueError(
                 f"collision_model must be 'anchor' or 'ellipse', got {self.collision_model!r}"
+            )
+        if self.feasibility_norm not in ("speed", "axis"):
+            raise ValueError(
+                f"feasibility_norm must be 'speed' or 'axis', got {self.feasibility_norm!r}"
             )
         if self.solver not in ("sqpmethod", "ipopt"):
             raise ValueError(f"solver must be 'sqpmethod' or 'ipopt', got {self.solver!r}")
@@ -333,6 +341,91 @@ def _smooth_hinge(z: ca.SX, width: float) -> ca.SX:
     return width * (ca.fmax(scaled, 0.0) + ca.log1p(ca.exp(-ca.fabs(scaled))))
 
 
+# -- the cost terms, shared by the decoder (EgoPlanner) and the online planner ----------
+
+
+def _smoothness_cost(control: ca.SX) -> ca.SX:
+    """Js = sum |Q[i+3] - 3 Q[i+2] + 3 Q[i+1] - Q[i]|^2 of control points (n, D) (no dt)."""
+    n = control.shape[0]
+    return ca.sumsqr(ca.mtimes(ca.DM(bspline.difference_matrix(n, 3)), control))
+
+
+def _feasibility_cost(control: ca.SX, dt: float | ca.SX, config: EgoPlannerConfig) -> ca.SX:
+    """Jd: squared smooth hinges on the velocity and acceleration control points.
+
+    ``feasibility_norm`` "speed" bounds |V| and |A| (the ground robot); "axis" bounds each
+    coordinate as Ego-Planner's code does. Velocity hinges are weighed by 1 / dt^2 as
+    Ego-Planner does, so both terms have similar magnitudes.
+    """
+    n = control.shape[0]
+    velocity = ca.mtimes(ca.DM(bspline.difference_matrix(n, 1)), control) / dt
+    acceleration = ca.mtimes(ca.DM(bspline.difference_matrix(n, 2)), control) / dt**2
+    v_max, a_max = config.max_velocity, config.max_acceleration
+    v_width = config.feasibility_smoothing * v_max
+    a_width = config.feasibility_smoothing * a_max
+    if config.feasibility_norm == "axis":
+        # |x| - limit: the kink at x = 0 lies ~50 widths below the hinge's knee.
+        return ca.sumsqr(_smooth_hinge(ca.fabs(velocity) - v_max, v_width)) / dt**2 + ca.sumsqr(
+            _smooth_hinge(ca.fabs(acceleration) - a_max, a_width)
+        )
+    # (|v|^2 - v_max^2) / (2 v_max) ~ |v| - v_max near the limit, smooth at v = 0.
+    velocity_excess = (ca.sum2(velocity**2) - v_max**2) / (2.0 * v_max)
+    acceleration_excess = (ca.sum2(acceleration**2) - a_max**2) / (2.0 * a_max)
+    return ca.sumsqr(_smooth_hinge(velocity_excess, v_width)) / dt**2 + ca.sumsqr(
+        _smooth_hinge(acceleration_excess, a_width)
+    )
+
+
+def _ego_cost(
+    config: EgoPlannerConfig,
+    smoothness: ca.SX,
+    collision: ca.SX,
+    feasibility: ca.SX,
+    collision_weight: float | ca.SX | None = None,
+) -> ca.SX:
+    """ls Js + lc Jc + ld Jd; ``collision_weight`` overrides lc (the planner doubles it)."""
+    lc = config.collision_weight if collision_weight is None else collision_weight
+    return (
+        config.smoothness_weight * smoothness
+        + lc * collision
+        + config.feasibility_weight * feasibility
+    )
+
+
+def pair_penalty(c: ca.SX | ca.DM | float, clearance: float) -> ca.SX | ca.DM:
+    """Ego-Planner's penalty of one {p, v} pair, c = clearance - (Q - p).v (m^3).
+
+    0 for c <= 0, c^3 up to c = clearance (sf), then 3 sf c^2 - 3 sf^2 c + sf^3: the
+    quadratic continues the cubic with equal value, slope and curvature at sf, so the
+    penalty is C2 and convex in c, and convex in Q (c is affine in Q).
+    """
+    sf = clearance
+    quadratic = 3.0 * sf * c**2 - 3.0 * sf**2 * c + sf**3
+    return ca.if_else(c > sf, quadratic, ca.fmax(c, 0.0) ** 3)
+
+
+def pair_collision_cost(
+    points: ca.SX,
+    pair_points: list[ca.SX],
+    pair_directions: list[ca.SX],
+    pair_mask: list[ca.SX],
+    clearance: float,
+) -> ca.SX:
+    """Jc = sum_i sum_k mask_ik pair_penalty(clearance - (Q_i - p_ik).v_ik).
+
+    Args:
+        points: (m, D) control points Q_i.
+        pair_points, pair_directions: per pair slot k, (m, D) base points p_ik (on the
+            obstacle's surface, m) and unit directions v_ik (out of the obstacle).
+        pair_mask: per slot k, (m, 1) 1 where control point i has a pair in slot k.
+    """
+    cost = 0
+    for base, direction, used in zip(pair_points, pair_directions, pair_mask, strict=True):
+        c = clearance - ca.sum2((points - base) * direction)
+        cost = cost + ca.dot(used, pair_penalty(c, clearance))
+    return cost
+
+
 def _check_array(value: object, name: str, shape: tuple[int | str, ...]) -> np.ndarray:
     """Float64 copy of ``value``; ValueError naming ``name`` unless its shape matches."""
     array = np.array(value, dtype=np.float64)
@@ -406,7 +499,7 @@ class EgoPlanner:
         semi_axes = ca.reshape(differentiable[4 * dim + obstacle_block :], dim, num_obstacles).T
         control = ca.mtimes(ca.DM(self._free_map), free) + ca.mtimes(ca.DM(self._fixed_map), state)
 
-        smoothness = ca.sumsqr(ca.mtimes(ca.DM(bspline.difference_matrix(n, 3)), control))
+        smoothness = _smoothness_cost(control)
 
         # Collision at the control points that move with x (Q_3 .. Q_{n-1}): by the convex
         # hull property they bound the curve. Q_0 .. Q_2 are fixed by the start.
@@ -432,24 +525,7 @@ class EgoPlanner:
             penetration = _smooth_hinge(config.clearance - distance, config.hinge_smoothing)
             collision = collision + mask[j] * ca.sumsqr(penetration)
 
-        velocity = ca.mtimes(ca.DM(bspline.difference_matrix(n, 1)), control) / dt
-        acceleration = ca.mtimes(ca.DM(bspline.difference_matrix(n, 2)), control) / dt**2
-        v_max, a_max = config.max_velocity, config.max_acceleration
-        # (|v|^2 - v_max^2) / (2 v_max) ~ |v| - v_max near the limit, smooth at v = 0.
-        velocity_excess = (ca.sum2(velocity**2) - v_max**2) / (2.0 * v_max)
-        acceleration_excess = (ca.sum2(acceleration**2) - a_max**2) / (2.0 * a_max)
-        # Ego-Planner weighs the velocity hinges by 1 / dt^2.
-        feasibility = ca.sumsqr(
-            _smooth_hinge(velocity_excess, config.feasibility_smoothing * v_max)
-        ) / dt**2 + ca.sumsqr(
-            _smooth_hinge(acceleration_excess, config.feasibility_smoothing * a_max)
-        )
-
-        cost = (
-            config.smoothness_weight * smoothness
-            + config.collision_weight * collision
-            + config.feasibility_weight * feasibility
-        )
+        cost = _ego_cost(config, smoothness, collision, _feasibility_cost(control, dt, config))
         parameters = ca.vertcat(differentiable, mask)
         hessian, gradient = ca.hessian(cost, x)
         self._evaluate = ca.Function("ego_evaluate", [x, parameters], [cost, gradient, hessian])
@@ -743,6 +819,214 @@ class EgoPlanner:
             except RuntimeError:
                 pass  # CasADi cannot always build stats after a failed line search
         return free, iterations
+
+
+@dataclass(frozen=True, eq=False)
+class PairSolution:
+    """One solve of :class:`EgoPairSolver`.
+
+    Attributes:
+        control_points: (n, D) control points (m); the pinned first and last three as given.
+        knot_span: dt (s).
+        success: the solver reported convergence. The control points are finite either way
+            (the warm start where the solver broke down); a caller checks the plan against
+            its map and limits before flying it, as Ego-Planner does.
+        iterations: SQP iterations.
+        cost: objective at ``control_points``.
+    """
+
+    control_points: np.ndarray
+    knot_span: float
+    success: bool
+    iterations: int
+    cost: float
+
+
+class EgoPairSolver:
+    """Ego-Planner's rebound problem: one spline among {p, v} pairs, both ends pinned.
+
+    The same cost as :class:`EgoPlanner` (``_smoothness_cost``, ``_feasibility_cost``,
+    ``_ego_cost``) with Ego-Planner's pair term as Jc:
+
+        min over Q_3 .. Q_{n-4}:  ls Js + lc sum_ik pair_penalty(sf - (Q_i - p_ik).v_ik) + ld Jd
+
+    Q_0 .. Q_2 (start position, velocity, acceleration) and Q_{n-3} .. Q_{n-1} (end state)
+    are given, as in Ego-Planner's optimiser. With the pairs fixed every term is convex and
+    Js is positive definite on the free points, so there is one minimum; SQP with the
+    exact Hessian (``qrqp``) reaches it in a few Newton steps. The knot span and lc are
+    parameters (time re-allocation stretches the knots, a colliding result doubles lc),
+    so one CasADi Function per number of control points n serves every solve; they are
+    built on first use (~20 ms) and cached.
+
+    Pairs are given per control point in ``pair_slots`` slots; only the free points'
+    pairs enter (Ego-Planner's distance cost runs over the same points).
+    """
+
+    def __init__(self, config: EgoPlannerConfig, pair_slots: int = 4) -> None:
+        if not isinstance(config, EgoPlannerConfig):
+            raise ValueError(f"config must be an EgoPlannerConfig, got {type(config).__name__}")
+        if int(pair_slots) != pair_slots or pair_slots < 1:
+            raise ValueError(f"pair_slots must be an integer >= 1, got {pair_slots}")
+        self._config = config
+        self._slots = int(pair_slots)
+        self._functions: dict[int, tuple[ca.Function, ca.Function]] = {}
+
+    @property
+    def config(self) -> EgoPlannerConfig:
+        return self._config
+
+    @property
+    def pair_slots(self) -> int:
+        return self._slots
+
+    def _build(self, n: int) -> tuple[ca.Function, ca.Function]:
+        config, dim, slots = self._config, self._config.dim, self._slots
+        free_count = n - 6
+        x = ca.SX.sym("x", free_count * dim)
+        pins = ca.SX.sym("pins", 6 * dim)
+        knot_span = ca.SX.sym("dt")
+        collision_weight = ca.SX.sym("lc")
+        block = free_count * dim
+        bases = [ca.SX.sym(f"p{k}", block) for k in range(slots)]
+        directions = [ca.SX.sym(f"v{k}", block) for k in range(slots)]
+        masks = [ca.SX.sym(f"m{k}", free_count) for k in range(slots)]
+
+        def rows(v: ca.SX, count: int) -> ca.SX:
+            # CasADi reshapes column-major: reshape(v, D, rows).T reads v row by row.
+            return ca.reshape(v, dim, count).T
+
+        pinned = rows(pins, 6)
+        free = rows(x, free_count)
+        control = ca.vertcat(pinned[:3, :], free, pinned[3:, :])
+        collision = pair_collision_cost(
+            free,
+            [rows(b, free_count) for b in bases],
+            [rows(v, free_count) for v in directions],
+            masks,
+            config.clearance,
+        )
+        cost = _ego_cost(
+            config,
+            _smoothness_cost(control),
+            collision,
+            _feasibility_cost(control, knot_span, config),
+            collision_weight,
+        )
+        parameters = ca.vertcat(pins, knot_span, collision_weight, *bases, *directions, *masks)
+        evaluate = ca.Function("ego_pairs_evaluate", [x, parameters], [cost, ca.gradient(cost, x)])
+        options = {
+            "qpsol": "qrqp",
+            "qpsol_options": {"print_iter": False, "print_header": False},
+            "print_time": False,
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+            "tol_du": config.tolerance,
+            "tol_pr": config.tolerance,
+            "max_iter": config.max_iterations,
+            "max_iter_ls": 30,
+            "error_on_fail": False,
+        }
+        solver = ca.nlpsol("ego_pairs", "sqpmethod", {"x": x, "p": parameters, "f": cost}, options)
+        return solver, evaluate
+
+    def _functions_for(self, n: int) -> tuple[ca.Function, ca.Function]:
+        if n not in self._functions:
+            self._functions[n] = self._build(n)
+        return self._functions[n]
+
+    def _pack(
+        self,
+        control_points: np.ndarray,
+        knot_span: float,
+        pair_points: np.ndarray,
+        pair_directions: np.ndarray,
+        pair_mask: np.ndarray,
+        collision_weight: float | None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        dim, slots = self._config.dim, self._slots
+        control_points = _check_array(control_points, "control_points", ("n", dim))
+        n = control_points.shape[0]
+        if n < 7:
+            raise ValueError(f"control_points must hold n >= 7 points (one free), got {n}")
+        if not np.isfinite(knot_span) or knot_span <= 0.0:
+            raise ValueError(f"knot_span must be a positive time in s, got {knot_span}")
+        pair_points = _check_array(pair_points, "pair_points", (n, slots, dim))
+        pair_directions = _check_array(pair_directions, "pair_directions", (n, slots, dim))
+        pair_mask = _check_array(pair_mask, "pair_mask", (n, slots))
+        lc = self._config.collision_weight if collision_weight is None else collision_weight
+        if not lc >= 0.0:
+            raise ValueError(f"collision_weight must be >= 0, got {lc}")
+        free = slice(3, n - 3)
+        pins = np.concatenate([control_points[:3], control_points[n - 3 :]]).ravel()
+        parameters = np.concatenate(
+            [
+                pins,
+                [knot_span, lc],
+                pair_points[free].transpose(1, 0, 2).ravel(),
+                pair_directions[free].transpose(1, 0, 2).ravel(),
+                pair_mask[free].T.ravel(),
+            ]
+        )
+        return control_points[free].ravel(), parameters
+
+    def evaluate(
+        self,
+        control_points: np.ndarray,
+        knot_span: float,
+        pair_points: np.ndarray,
+        pair_directions: np.ndarray,
+        pair_mask: np.ndarray,
+        collision_weight: float | None = None,
+    ) -> tuple[float, np.ndarray]:
+        """The cost and its gradient (n - 6, D) with respect to the free control points."""
+        x, parameters = self._pack(
+            control_points, knot_span, pair_points, pair_directions, pair_mask, collision_weight
+        )
+        n = control_points.shape[0]
+        cost, gradient = self._functions_for(n)[1](x, parameters)
+        return float(cost), np.asarray(gradient).reshape(n - 6, self._config.dim)
+
+    def solve(
+        self,
+        control_points: np.ndarray,
+        knot_span: float,
+        pair_points: np.ndarray,
+        pair_directions: np.ndarray,
+        pair_mask: np.ndarray,
+        collision_weight: float | None = None,
+    ) -> PairSolution:
+        """Optimise the free control points of ``control_points`` (n, D), the warm start.
+
+        Args:
+            control_points: (n, D), n >= 7: the first and last three are pinned, the rest
+                is the initial guess (m).
+            knot_span: dt (s).
+            pair_points, pair_directions: (n, pair_slots, D) base points (m) and unit
+                directions of each control point's pairs.
+            pair_mask: (n, pair_slots) 1 for a pair, 0 for an empty slot.
+            collision_weight: lc; None for ``config.collision_weight``.
+        """
+        x, parameters = self._pack(
+            control_points, knot_span, pair_points, pair_directions, pair_mask, collision_weight
+        )
+        n, dim = control_points.shape[0], self._config.dim
+        solver, evaluate = self._functions_for(n)
+        success, iterations = False, 0
+        free = x
+        try:
+            result = solver(x0=x, p=parameters)
+            candidate = np.asarray(result["x"]).ravel()
+            stats = solver.stats()
+            if np.all(np.isfinite(candidate)):
+                free, success = candidate, bool(stats["success"])
+            iterations = int(stats.get("iter_count", 0))
+        except RuntimeError:
+            pass  # an evaluation error inside CasADi: report the warm start as failed
+        solved = np.array(control_points, dtype=np.float64)
+        solved[3 : n - 3] = free.reshape(n - 6, dim)
+        cost = float(result["f"]) if success else float(evaluate(free, parameters)[0])
+        return PairSolution(solved, float(knot_span), success, iterations, cost)
 
 
 def _positive_definite(hessian: np.ndarray) -> np.ndarray:
