@@ -1,6 +1,7 @@
-"""The motion-plan dataset ``plans.npz``: cutting, schema, validation, atomic writes.
+"""The Jackal's motion-plan dataset ``plans.npz``: cutting, schema, validation.
 
-Schema of ``plans.npz`` (written by ``lflh collect``):
+Schema of ``plans.npz`` (written by ``lflh collect``; the shared part is in
+:mod:`lflh_drake.datasets.common`):
 
 ================  =============  ==========================================================
 key               shape, dtype   meaning
@@ -17,6 +18,7 @@ key               shape, dtype   meaning
 ``truth_trajectory`` (T, 5) f8   the whole ground-truth trajectory, world frame
 ``odometry_pose`` (T, 3) f8      the raw pose feed (x, y, yaw), world frame
 ``odometry_velocity`` (T, 2) f8  the raw wheel-encoder velocities (v, omega)
+``robot``         () str         ``"jackal"`` (absent in files from before the marker)
 ``settings``      () str         JSON of the run's settings
 ================  =============  ==========================================================
 
@@ -25,15 +27,22 @@ Defaults follow the paper: N = 125 points of 0.02 s (a 2.5 s plan).
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from lflh_drake.io import atomic_write_npz
+from lflh_drake.datasets.common import (
+    PlanFileError,
+    check_plans_array,
+    check_time_step,
+    cut_windows,
+    read_plan_file,
+    save_plan_file,
+    settings_from,
+)
 
+ROBOT = "jackal"
 PLAN_LENGTH = 125
 PLAN_DT = 0.02
 PLAN_COLUMNS = ("x", "y", "yaw", "v", "omega")
@@ -50,9 +59,8 @@ _OPTIONAL_ARRAYS = (
     "odometry_velocity",
 )
 
-
-class PlanFileError(ValueError):
-    """A plans file that does not follow the documented schema."""
+# What a Jackal plans file is, in the words of errors about the wrong robot's file.
+DESCRIPTION = "a Jackal plans file ('plans' (n, 125, 5): x, y, yaw, v, omega; lflh collect)"
 
 
 def to_first_pose_frame(window: np.ndarray) -> np.ndarray:
@@ -83,13 +91,9 @@ def cut_plans(
     trajectory = np.asarray(trajectory, dtype=float)
     if trajectory.ndim != 2 or trajectory.shape[1] != 5:
         raise ValueError(f"trajectory must have shape (T, 5), got {trajectory.shape}")
-    if plan_length < 2 or stride < 1:
-        raise ValueError(f"need plan_length >= 2 and stride >= 1, got {plan_length}, {stride}")
     trajectory = trajectory.copy()
     trajectory[:, 2] = np.unwrap(trajectory[:, 2])
-    starts = np.arange(0, trajectory.shape[0] - plan_length + 1, stride)
-    plans = np.stack([to_first_pose_frame(trajectory[s : s + plan_length]) for s in starts])
-    return plans.reshape(len(starts), plan_length, 5), starts
+    return cut_windows(trajectory, plan_length, stride, to_first_pose_frame, len(PLAN_COLUMNS))
 
 
 @dataclass(frozen=True)
@@ -119,32 +123,15 @@ def save_plans(path: str | os.PathLike, dataset: PlanDataset) -> None:
         "dt": np.float64(dataset.dt),
         "max_speed": np.float64(dataset.max_speed),
         "seed": np.int64(dataset.seed),
-        "settings": np.array(json.dumps(dataset.settings, sort_keys=True)),
+        **{key: getattr(dataset, key) for key in _OPTIONAL_ARRAYS},
     }
-    for key in _OPTIONAL_ARRAYS:
-        value = getattr(dataset, key)
-        if value is not None:
-            arrays[key] = value
-    atomic_write_npz(path, **arrays)
+    save_plan_file(path, ROBOT, dataset.settings, arrays)
 
 
 def validate_plans(plans: np.ndarray, dt: float, source: str = "plans") -> None:
     """Raise :class:`PlanFileError` unless ``plans`` follows the schema."""
-    if plans.ndim != 3 or plans.shape[2] != 5 or plans.shape[1] < 2:
-        raise PlanFileError(
-            f"{source}: 'plans' must have shape (n, N, 5) with columns {PLAN_COLUMNS}, "
-            f"got {plans.shape}"
-        )
-    if plans.shape[0] == 0:
-        raise PlanFileError(f"{source}: 'plans' holds no plans")
-    if not np.issubdtype(plans.dtype, np.floating):
-        raise PlanFileError(f"{source}: 'plans' must be a float array, got {plans.dtype}")
-    bad = ~np.isfinite(plans)
-    if bad.any():
-        index = int(np.argwhere(bad)[0][0])
-        raise PlanFileError(f"{source}: 'plans' has NaN/inf values (first in plan {index})")
-    if not np.isfinite(dt) or not 0.0 < dt < 1.0:
-        raise PlanFileError(f"{source}: 'dt' must be a time step in seconds, got {dt}")
+    check_plans_array(plans, PLAN_COLUMNS, source)
+    check_time_step(dt, source)
     origin_error = np.abs(plans[:, 0, :3]).max()
     if origin_error > 1e-6:
         raise PlanFileError(
@@ -166,32 +153,26 @@ def validate_plans(plans: np.ndarray, dt: float, source: str = "plans") -> None:
 
 
 def load_plans(path: str | os.PathLike) -> PlanDataset:
-    """Read and validate a ``plans.npz``; errors name the file and the key."""
-    path = Path(path)
-    if not path.is_file():
-        raise PlanFileError(f"{path}: no such plans file")
-    try:
-        archive = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as error:
-        raise PlanFileError(f"{path}: not a readable .npz file ({error})") from error
-    with archive:
-        missing = [k for k in ("plans", "dt") if k not in archive.files]
-        if missing:
-            raise PlanFileError(f"{path}: missing key(s) {missing}; expected the plans schema")
-        plans = np.asarray(archive["plans"])
-        dt = float(archive["dt"])
-        validate_plans(plans, dt, str(path))
-        optional = {
-            key: np.asarray(archive[key], dtype=float)
-            for key in _OPTIONAL_ARRAYS
-            if key in archive.files
-        }
-        settings = json.loads(str(archive["settings"])) if "settings" in archive.files else {}
-        return PlanDataset(
-            plans=plans.astype(float),
-            dt=dt,
-            max_speed=float(archive["max_speed"]) if "max_speed" in archive.files else np.nan,
-            seed=int(archive["seed"]) if "seed" in archive.files else -1,
-            settings=settings,
-            **optional,
-        )
+    """Read and validate a Jackal ``plans.npz``; errors name the file and the key (a
+    quadrotor's file is refused as such)."""
+    # Imported here: the quadrotor module imports this one for the descriptions.
+    from lflh_drake.datasets import quadrotor
+
+    source = str(path)
+    arrays = read_plan_file(
+        path,
+        ROBOT,
+        expected=DESCRIPTION,
+        describe={ROBOT: DESCRIPTION, quadrotor.ROBOT: quadrotor.DESCRIPTION},
+    )
+    plans = arrays["plans"]
+    dt = float(arrays["dt"])
+    validate_plans(plans, dt, source)
+    return PlanDataset(
+        plans=plans.astype(float),
+        dt=dt,
+        max_speed=float(arrays["max_speed"]) if "max_speed" in arrays else np.nan,
+        seed=int(arrays["seed"]) if "seed" in arrays else -1,
+        settings=settings_from(arrays, source),
+        **{key: arrays[key].astype(float) for key in _OPTIONAL_ARRAYS if key in arrays},
+    )
