@@ -33,6 +33,7 @@ emergency stop. Units: m, s; frame W (z up).
 
 from __future__ import annotations
 
+import functools
 import time as _time
 from dataclasses import dataclass, field
 
@@ -135,7 +136,8 @@ class EgoLocalPlannerConfig:
 
 @dataclass(frozen=True)
 class PlanStats:
-    """Counts and wall times (s) of one replan."""
+    """Counts and CPU times (s, this thread: a shared machine's load does not count) of
+    one replan."""
 
     solves: int = 0
     rebounds: int = 0
@@ -178,18 +180,24 @@ class LocalPlan:
         return self.start_time + self.duration
 
     def sample(self, times: ArrayLike, derivative: int = 0) -> np.ndarray:
-        """(T, 3) position (or derivative) at absolute ``times``, clipped to the plan."""
-        local = np.clip(np.asarray(times, dtype=np.float64) - self.start_time, 0.0, self.duration)
-        n = self.control_points.shape[0]
-        values = bspline.sample_matrix(local, n, self.knot_span, derivative) @ self.control_points
+        """(T, 3) position (or derivative) at absolute ``times``; before the start and
+        after the end the end points are held at rest."""
+        times = np.asarray(times, dtype=np.float64)
+        values = _evaluate_spline(
+            self.control_points, self.knot_span, times - self.start_time, derivative
+        )
         if derivative:
-            outside = (np.asarray(times) < self.start_time) | (np.asarray(times) > self.end_time)
-            values[outside] = 0.0
+            values[(times < self.start_time) | (times > self.end_time)] = 0.0
         return values
 
     def state(self, t: float) -> np.ndarray:
         """(3, 3) rows position, velocity, acceleration at absolute time t."""
-        return np.stack([self.sample([t], k)[0] for k in range(3)])
+        return np.concatenate([self.sample([t], k) for k in range(3)])
+
+    @functools.cached_property
+    def trajectory(self) -> BsplineTrajectory:
+        """:meth:`to_bspline_trajectory`, built once (an output port hands it out)."""
+        return self.to_bspline_trajectory()
 
     def to_bspline_trajectory(self) -> BsplineTrajectory:
         """The same curve as a Drake BsplineTrajectory (3 rows) in absolute time."""
@@ -198,6 +206,27 @@ class LocalPlan:
         return BsplineTrajectory(
             BsplineBasis(4, knots.tolist()), [q.reshape(3, 1) for q in self.control_points]
         )
+
+
+def _evaluate_spline(
+    control: np.ndarray, knot_span: float, local_times: np.ndarray, derivative: int
+) -> np.ndarray:
+    """A uniform cubic B-spline's ``derivative`` at times (T,) from its start, clipped to
+    its span: ``bspline.sample_matrix`` without the (T, n) matrix (the checks call this
+    at 30 Hz)."""
+    segments = control.shape[0] - 3
+    scaled = np.clip(local_times / knot_span, 0.0, segments)
+    segment = np.minimum(scaled.astype(np.int64), segments - 1)
+    s = scaled - segment
+    ones, zeros = np.ones_like(s), np.zeros_like(s)
+    monomials = {
+        0: (ones, s, s**2, s**3),
+        1: (zeros, ones, 2.0 * s, 3.0 * s**2),
+        2: (zeros, zeros, 2.0 * ones, 6.0 * s),
+    }[derivative]
+    weights = np.stack(monomials, axis=1) @ bspline.BASIS / knot_span**derivative
+    neighbours = control[segment[:, None] + np.arange(4)]  # (T, 4, 3)
+    return np.einsum("tk,tkd->td", weights, neighbours)
 
 
 # -- pieces of a replan ------------------------------------------------------------------
@@ -519,11 +548,11 @@ class EgoLocalPlanner:
     ) -> bool:
         """A* around one segment and pairs for its control points; False if A* failed."""
         in_id, out_id = segment
-        t0 = _time.perf_counter()
+        t0 = _time.thread_time()
         path = astar_path(
             voxel_map, control[in_id], control[out_id], self._config.astar_max_expansions
         )
-        stats["astar_time"] += _time.perf_counter() - t0
+        stats["astar_time"] += _time.thread_time() - t0
         stats["astar_calls"] += 1
         if path is None or path.shape[0] < 2:
             stats["astar_failures"] += 1
@@ -608,11 +637,11 @@ class EgoLocalPlanner:
         lc = config.collision_weight
         rebounds = restarts = 0
         while True:
-            t0 = _time.perf_counter()
+            t0 = _time.thread_time()
             solution = self._solver.solve(
                 control, ts, pairs.points, pairs.directions, pairs.mask, lc
             )
-            stats["solve_time"] += _time.perf_counter() - t0
+            stats["solve_time"] += _time.thread_time() - t0
             stats["solves"] += 1
             control = solution.control_points
             segments = self._rebound_segments(voxel_map, control, pairs)
@@ -652,7 +681,7 @@ class EgoLocalPlanner:
         """One replan from ``start_state`` (3, 3) [p, v, a] at absolute ``time`` to the
         local target; see the module docstring. Never raises for a failed plan: the
         result has ``success`` False and a ``reason`` (its curve is the last attempt)."""
-        started = _time.perf_counter()
+        started = _time.thread_time()
         config = self._config
         start_state = np.asarray(start_state, dtype=np.float64).reshape(3, 3)
         target = np.asarray(target, dtype=np.float64).reshape(3)
@@ -664,7 +693,7 @@ class EgoLocalPlanner:
         stats.update(astar_time=0.0, solve_time=0.0)
 
         def result(control: np.ndarray, ts: float, reason: str) -> LocalPlan:
-            stats["total_time"] = _time.perf_counter() - started
+            stats["total_time"] = _time.thread_time() - started
             return LocalPlan(control, ts, float(time), reason == "ok", reason, PlanStats(**stats))
 
         try:
@@ -674,12 +703,33 @@ class EgoLocalPlanner:
         except _PlanFailure as failure:
             control = stopping_control_points(start_state[0], start_state[1], config)
             return result(control, 0.1, str(failure))
+        try:
+            control, ts, reason = self._solve_and_reallocate(
+                voxel_map, control, ts, start_state, target, target_velocity, stats
+            )
+        except (RuntimeError, np.linalg.LinAlgError) as error:
+            # A breakdown inside CasADi or numpy is a failed plan (the caller stops).
+            return result(control, ts, f"solver error: {error}".splitlines()[0])
+        return result(control, ts, reason)
+
+    def _solve_and_reallocate(
+        self,
+        voxel_map: VoxelMap,
+        control: np.ndarray,
+        ts: float,
+        start_state: np.ndarray,
+        target: np.ndarray,
+        target_velocity: np.ndarray,
+        stats: dict,
+    ) -> tuple[np.ndarray, float, str]:
+        """Steps 2-5 of the module docstring from the initial control points."""
+        config = self._config
         pairs = _Pairs.empty(control.shape[0], config.pair_slots)
         for segment in self._colliding_segments(voxel_map, control):
             self._add_segment_pairs(voxel_map, control, segment, pairs, stats)
         control, reason = self._optimise(voxel_map, control, ts, pairs, stats)
         if reason != "ok":
-            return result(control, ts, reason)
+            return control, ts, reason
         end_state = np.stack([target, target_velocity, np.zeros(3)])
         for _ in range(config.max_reallocations):
             ratio = feasibility_ratio(control, ts, config)
@@ -692,10 +742,10 @@ class EgoLocalPlanner:
             control[-3:] = pinned_control_points(end_state, ts)
             control, reason = self._optimise(voxel_map, control, ts, pairs, stats)
             if reason != "ok":
-                return result(control, ts, reason)
+                return control, ts, reason
         if feasibility_ratio(control, ts, config) > 1.0:
-            return result(control, ts, "infeasible")
-        return result(control, ts, "ok")
+            return control, ts, "infeasible"
+        return control, ts, "ok"
 
 
 class _PlanFailure(Exception):

@@ -34,6 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+# Free-space rays are sampled in this many groups of similar length.
+_FREE_SPACE_BUCKETS = 3
+
 
 def _log_odds(probability: float) -> float:
     return float(np.log(probability / (1.0 - probability)))
@@ -448,17 +451,27 @@ class VoxelMap:
         wx, wy, wz, length = wx[first], wy[first], wz[first], length[first]
         # Samples every resolution from the camera, short of the ray's end voxel, in
         # padded voxel units (all inside the window after the clipping above, so > 0 and
-        # truncation is floor).
-        count = int(np.ceil(max(length.max(initial=0.0), 0.0) / res))
-        steps = np.arange(count) + 0.5
-        inside = steps < (length / res - 0.5)[:, None]
-        start = (p_WC - lower) / res + self._pad
-        flat = np.zeros(inside.shape, dtype=np.int64)
-        for w, origin, stride in zip((wx, wy, wz), start, self._strides, strict=True):
-            coordinate = np.multiply.outer(w, steps)
-            coordinate += origin
-            flat += coordinate.astype(np.int64) * stride
-        candidates = flat[inside]
+        # truncation is floor). float32 and rays bucketed by length: this is the fusion's
+        # cost (the window's coordinates stay far inside float32's exact range).
+        steps_per_ray = length / res - 0.5
+        order = np.argsort(steps_per_ray)
+        directions = np.stack([wx, wy, wz]).astype(np.float32)
+        start = ((p_WC - lower) / res + self._pad).astype(np.float32)
+        strides = self._strides.astype(np.int32)
+        pieces = []
+        for bucket in np.array_split(order, _FREE_SPACE_BUCKETS):
+            if bucket.size == 0:
+                continue
+            steps = np.arange(int(np.ceil(steps_per_ray[bucket[-1]])) + 1, dtype=np.float32)
+            steps += np.float32(0.5)
+            inside = steps < steps_per_ray[bucket][:, None]
+            flat = np.zeros(inside.shape, dtype=np.int32)
+            for axis in range(3):
+                coordinate = np.multiply.outer(directions[axis, bucket], steps)
+                coordinate += start[axis]
+                flat += coordinate.astype(np.int32) * strides[axis]
+            pieces.append(flat[inside])
+        candidates = np.concatenate(pieces) if pieces else np.zeros(0, dtype=np.int32)
         # Only voxels above the clamp floor change with a miss.
         missed = candidates[self._log_odds.ravel()[candidates] > self._log_min]
         return missed, int(keep.sum()), int(length.size)
