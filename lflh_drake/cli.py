@@ -106,6 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
     from lflh_drake.models.commands import add_models_parser
     from lflh_drake.pipeline import add_pipeline_parsers
     from lflh_drake.planner.commands import add_planner_parsers
+    from lflh_drake.uav.commands import add_uav_parsers
     from lflh_drake.worlds.commands import add_worlds_parser
 
     add_evaluate_parser(verbs)
@@ -114,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_models_parser(verbs)
     add_pipeline_parsers(verbs)
     add_planner_parsers(verbs)
+    add_uav_parsers(verbs)
     add_worlds_parser(verbs)
     return parser
 
