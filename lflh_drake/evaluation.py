@@ -29,19 +29,15 @@ thread. ``--workers 1`` runs in this process.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
-import contextlib
-import csv
-import io
 import math
-import multiprocessing
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from lflh_drake import runs as shared
 from lflh_drake.planner.safety import BRANCH_SHARE_COLUMNS, DEPLOYMENT_PRESETS
 from lflh_drake.robots import FOOTPRINTS
 from lflh_drake.worlds.barn import BUNDLED_WORLD_SETS, WorldSet, load_world_set
@@ -161,26 +157,22 @@ def parse_indices(text: str | None, count: int, source: str = "the world set") -
 # --------------------------------------------------------------------------- results.csv
 
 
-def _format_value(value: object) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "1" if value else "0"
-    if isinstance(value, float):
-        return repr(value)
-    return " ".join(str(value).split())  # one line, no stray whitespace
+RESULTS_SCHEMA = shared.RowSchema(
+    columns=RESULT_COLUMNS,
+    key=("world", "trial"),
+    int_columns=frozenset(_INT_COLUMNS),
+    bool_columns=frozenset(_BOOL_COLUMNS),
+    float_columns=frozenset(_FLOAT_COLUMNS),
+    required_unless_error=("success",),
+)
 
 
 def format_result_row(row: dict) -> str:
     """One CSV line (with newline) of ``row`` in :data:`RESULT_COLUMNS` order."""
-    buffer = io.StringIO()
-    csv.writer(buffer, lineterminator="\n").writerow(
-        [_format_value(row.get(column)) for column in RESULT_COLUMNS]
-    )
-    return buffer.getvalue()
+    return RESULTS_SCHEMA.format_row(row)
 
 
-class ResultsWriter:
+class ResultsWriter(shared.AppendingCsvWriter):
     """Appends rows to ``results.csv``, each with one ``write`` then ``fsync``.
 
     A line is written by a single system call on an append-mode descriptor, so a killed
@@ -189,79 +181,7 @@ class ResultsWriter:
     """
 
     def __init__(self, path: str | os.PathLike) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        if not new:
-            _check_header(self.path)
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
-        if new:
-            self._write(",".join(RESULT_COLUMNS) + "\n")
-        elif not _ends_with_newline(self.path):
-            self._write("\n")
-
-    def _write(self, text: str) -> None:
-        data = text.encode()
-        written = os.write(self._fd, data)
-        if written != len(data):  # pragma: no cover - regular files write fully
-            raise OSError(f"{self.path}: short write")
-        os.fsync(self._fd)
-
-    def append(self, row: dict) -> None:
-        self._write(format_result_row(row))
-
-    def close(self) -> None:
-        if self._fd >= 0:
-            os.close(self._fd)
-            self._fd = -1
-
-    def __enter__(self) -> ResultsWriter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-def _check_header(path: Path) -> None:
-    with open(path, newline="") as handle:
-        header = next(csv.reader(handle), [])
-    if tuple(header) != RESULT_COLUMNS:
-        missing = [c for c in RESULT_COLUMNS if c not in header]
-        raise EvaluationError(
-            f"{path}: its columns are not those this version writes (missing: "
-            f"{', '.join(missing[:4]) or 'none'}{' ...' if len(missing) > 4 else ''}); "
-            "use another --out"
-        )
-
-
-def _ends_with_newline(path: Path) -> bool:
-    with open(path, "rb") as handle:
-        handle.seek(-1, os.SEEK_END)
-        return handle.read(1) == b"\n"
-
-
-def _parse_row(raw: dict) -> dict | None:
-    """Typed row, or None if it is malformed (missing or unparsable fields)."""
-    if None in raw or any(value is None for value in raw.values()):
-        return None  # too many or too few fields
-    row: dict = {}
-    try:
-        for column, value in raw.items():
-            if column in _INT_COLUMNS:
-                row[column] = int(value) if value != "" else None
-            elif column in _BOOL_COLUMNS:
-                row[column] = None if value == "" else bool(int(value))
-            elif column in _FLOAT_COLUMNS:
-                row[column] = float(value) if value != "" else math.nan
-            else:
-                row[column] = value
-    except ValueError:
-        return None
-    if row.get("world") is None or row.get("trial") is None:
-        return None
-    if not row.get("error") and row.get("success") is None:
-        return None
-    return row
+        super().__init__(path, RESULTS_SCHEMA, EvaluationError)
 
 
 def read_results(path: str | os.PathLike) -> list[dict]:
@@ -270,24 +190,12 @@ def read_results(path: str | os.PathLike) -> list[dict]:
     Malformed lines (a torn last line) are skipped. Rows keep file order; see
     :func:`latest_rows` for one row per (world, trial).
     """
-    path = Path(path)
-    text = path.read_text()
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]  # drop a torn last line
-    rows = []
-    for raw in csv.DictReader(io.StringIO(text)):
-        row = _parse_row(raw)
-        if row is not None:
-            rows.append(row)
-    return rows
+    return shared.read_rows(path, RESULTS_SCHEMA)
 
 
 def latest_rows(rows: Iterable[dict]) -> dict[tuple[int, int], dict]:
     """The last row of each (world, trial), in order of first appearance."""
-    latest: dict[tuple[int, int], dict] = {}
-    for row in rows:
-        latest[(row["world"], row["trial"])] = row
-    return latest
+    return shared.latest_rows(rows, RESULTS_SCHEMA.key)
 
 
 # --------------------------------------------------------------------------- workers
@@ -311,38 +219,6 @@ def _world_set(source: str | None) -> WorldSet:
     return _WORLD_SETS[source]
 
 
-def _init_worker() -> None:
-    """Worker start: one thread for torch / BLAS (set before torch is imported)."""
-    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[name] = "1"
-
-
-def _limit_torch_threads() -> None:
-    torch = sys.modules.get("torch")
-    if torch is not None and torch.get_num_threads() != 1:
-        torch.set_num_threads(1)
-
-
-@contextlib.contextmanager
-def _torch_single_thread() -> Iterator[None]:
-    """One torch thread while runs go in this process, restored after.
-
-    Batch-1 planner queries are ~50x slower with two threads than with one (thread
-    start-up per call; 4.5 ms against 0.09 ms for the 722-256-256-2 MLP here).
-    """
-    try:
-        import torch
-    except ImportError:  # pragma: no cover - torch is a dependency
-        yield
-        return
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(previous)
-
-
 def _run_task(task: _Task) -> dict:
     """One run as a results row; any exception becomes the row's ``error``."""
     from lflh_drake.diagrams.closed_loop_ugv import run_episode
@@ -361,13 +237,6 @@ def _run_task(task: _Task) -> dict:
         return row
     except Exception as error:  # noqa: BLE001 - the row records it; the evaluation goes on
         return _error_row(settings, f"{type(error).__name__}: {error}", started)
-
-
-def _run_task_in_worker(task: _Task) -> dict:
-    _limit_torch_threads()
-    row = _run_task(task)
-    _limit_torch_threads()
-    return row
 
 
 def _setting_columns(settings) -> dict:
@@ -412,37 +281,6 @@ def _check_planner(
         if not isinstance(error, ValueError | FileNotFoundError):
             message = f"{type(error).__name__}: {message}"
         raise EvaluationError(f"{what}: {message}") from error
-
-
-def _identity(settings: dict) -> dict:
-    return {key: settings.get(key) for key in _IDENTITY_KEYS}
-
-
-def _check_out_dir(out_dir: Path, settings: dict) -> None:
-    from lflh_drake.io import atomic_write_json
-
-    path = out_dir / "settings.json"
-    if path.is_file():
-        import json
-
-        try:
-            previous = json.loads(path.read_text())
-        except ValueError as error:
-            raise EvaluationError(f"{path}: not a readable settings file ({error})") from error
-        differing = {
-            key: (previous.get(key), value)
-            for key, value in _identity(settings).items()
-            if previous.get(key) != value
-        }
-        if differing:
-            details = ", ".join(
-                f"{k}: {old!r} there, {new!r} now" for k, (old, new) in differing.items()
-            )
-            raise EvaluationError(
-                f"{out_dir} holds results of other settings ({details}); use another --out"
-            )
-        settings = {**previous, **settings}
-    atomic_write_json(path, settings)
 
 
 def evaluate(
@@ -550,7 +388,7 @@ def evaluate(
 
     out_dir = Path(out_dir)
     settings = {
-        "planner": planner if planner_factory is None else _qualified_name(planner_factory),
+        "planner": planner if planner_factory is None else shared.qualified_name(planner_factory),
         "weights": weights,
         "dwa_config": dwa_config if planner == "dwa" or planner_factory is not None else None,
         "protocol": protocol,
@@ -559,7 +397,9 @@ def evaluate(
         "worlds": "barn" if source is None else source,
         "lidar_noise_std": lidar_noise_std,
         "global_planner": (
-            "default" if global_planner_factory is None else _qualified_name(global_planner_factory)
+            "default"
+            if global_planner_factory is None
+            else shared.qualified_name(global_planner_factory)
         ),
         "deployment": deployment if is_lflh else None,
         "deployment_config": overrides if is_lflh else None,
@@ -567,7 +407,7 @@ def evaluate(
         "weights_sha256": _weights_sha256(weights) if is_lflh else None,
         "footprint": footprint,
     }
-    _check_out_dir(out_dir, settings)
+    shared.check_out_dir(out_dir, settings, _IDENTITY_KEYS, EvaluationError)
     results_path = out_dir / "results.csv"
     existing = latest_rows(read_results(results_path)) if results_path.is_file() else {}
     runs = [(world, trial) for world in selected for trial in range(trials)]
@@ -611,7 +451,7 @@ def evaluate(
             "wall_s": time.perf_counter() - started,
         }
     )
-    atomic_write_json(out_dir / "summary.json", _json_safe(summary))
+    atomic_write_json(out_dir / "summary.json", shared.json_safe(summary))
     return summary
 
 
@@ -658,20 +498,6 @@ def _replace_settings(template, world: int, trial: int):
     return dataclasses.replace(template, world_index=world, trial=trial)
 
 
-def _qualified_name(function: Callable) -> str:
-    return f"{getattr(function, '__module__', '?')}.{getattr(function, '__qualname__', function)}"
-
-
-def _json_safe(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    return value
-
-
 def _run_tasks(
     tasks: list[_Task],
     results_path: Path,
@@ -696,34 +522,15 @@ def _run_tasks(
         bar.update()
 
     with ResultsWriter(results_path) as writer, bar:
-        if not tasks:
-            return rows
-        if workers == 1:
-            with _torch_single_thread():
-                for task in tasks:
-                    finish(_run_task(task))
-            return rows
-        context = multiprocessing.get_context("spawn")
-        executor = concurrent.futures.ProcessPoolExecutor(
-            max_workers=min(workers, len(tasks)), mp_context=context, initializer=_init_worker
-        )
-        try:
-            futures = {executor.submit(_run_task_in_worker, task): task for task in tasks}
-            for future in concurrent.futures.as_completed(futures):
-                task = futures[future]
-                try:
-                    row = future.result()
-                except Exception as error:  # noqa: BLE001 - e.g. a worker process died
-                    row = _error_row(
-                        task.settings, f"{type(error).__name__}: {error}", time.perf_counter()
-                    )
-                    row["wall_s"] = math.nan
-                finish(row)
-        except BaseException:
-            executor.shutdown(wait=False, cancel_futures=True)
-            raise
-        executor.shutdown(wait=True)
+        shared.run_tasks(tasks, _run_task, _worker_failed_row, workers, finish)
     return rows
+
+
+def _worker_failed_row(task: _Task, message: str) -> dict:
+    """The row of a run whose worker process died (its wall time is unknown)."""
+    row = _error_row(task.settings, message, time.perf_counter())
+    row["wall_s"] = math.nan
+    return row
 
 
 # --------------------------------------------------------------------------- command line
