@@ -69,7 +69,7 @@ class EgoLocalPlannerConfig:
     max_restarts: int = 3
     max_reallocations: int = 3
     pair_slots: int = 4  # pairs kept per control point (the newest)
-    astar_max_expansions: int = 10000
+    astar_max_expansions: int = 5000  # ~35 ms; a 1.5-3 m detour takes < 1000
     emergency_time: float = 1.0  # s: a collision this close with no new plan stops
     no_replan_distance: float = 1.0  # thresh_no_replan: no replans this close to the goal
     replan_period: float = 0.1  # s, 10 Hz
@@ -274,7 +274,7 @@ def quintic(
     c4 = (30.0 * (p0 - p1) + (14.0 * v1 + 16.0 * v0) * T + (3.0 * a0 - 2.0 * a1) * T**2) / (
         2.0 * T**4
     )
-    c5 = (12.0 * (p1 - p0) - 6.0 * (v1 + v0) * T - (a1 - a0) * T**2) / (2.0 * T**5)
+    c5 = (12.0 * (p1 - p0) - 6.0 * (v1 + v0) * T + (a1 - a0) * T**2) / (2.0 * T**5)
     t = np.asarray(times, dtype=np.float64)[:, None]
     return p0 + v0 * t + 0.5 * a0 * t**2 + c3 * t**3 + c4 * t**4 + c5 * t**5
 
@@ -548,6 +548,12 @@ class EgoLocalPlanner:
     ) -> bool:
         """A* around one segment and pairs for its control points; False if A* failed."""
         in_id, out_id = segment
+        # A search that failed between the same voxels in this replan fails again: a
+        # failing search costs the whole expansion cap.
+        ends = tuple(voxel_map.voxel_indices(control[[in_id, out_id]]).ravel())
+        if ends in stats["failed_searches"]:
+            stats["astar_failures"] += 1
+            return False
         t0 = _time.thread_time()
         path = astar_path(
             voxel_map, control[in_id], control[out_id], self._config.astar_max_expansions
@@ -556,6 +562,7 @@ class EgoLocalPlanner:
         stats["astar_calls"] += 1
         if path is None or path.shape[0] < 2:
             stats["astar_failures"] += 1
+            stats["failed_searches"].add(ends)
             return False
         n = control.shape[0]
         indices = [j for j in range(in_id + 1, out_id) if 3 <= j <= n - 4]
@@ -690,10 +697,11 @@ class EgoLocalPlanner:
         stats = dict.fromkeys(
             ("solves", "rebounds", "restarts", "reallocations", "astar_calls", "astar_failures"), 0
         )
-        stats.update(astar_time=0.0, solve_time=0.0)
+        stats.update(astar_time=0.0, solve_time=0.0, failed_searches=set())
 
         def result(control: np.ndarray, ts: float, reason: str) -> LocalPlan:
             stats["total_time"] = _time.thread_time() - started
+            del stats["failed_searches"]
             return LocalPlan(control, ts, float(time), reason == "ok", reason, PlanStats(**stats))
 
         try:

@@ -110,7 +110,8 @@ class VoxelMapConfig:
     def shape(self) -> tuple[int, int, int]:
         """Voxels of the window along x, y, z."""
         horizontal = int(round(self.window_size / self.resolution))
-        vertical = int(np.ceil((self.z_max - self.z_min) / self.resolution - 1e-9))
+        # Whole voxels between the ground and the ceiling: the window's top is <= z_max.
+        vertical = int(np.floor((self.z_max - self.z_min) / self.resolution + 1e-9))
         return horizontal, horizontal, vertical
 
 
@@ -317,7 +318,9 @@ class VoxelMap:
             raise ValueError(f"center must be finite, got {center}")
         if not force and np.max(np.abs(center - self.center)) <= self._config.recenter_distance:
             return False
-        new_origin = np.floor(center / self._res).astype(np.int64) - np.array(self._shape[:2]) // 2
+        new_origin = (
+            np.floor(center / self._res + 0.5).astype(np.int64) - np.array(self._shape[:2]) // 2
+        )
         shift = new_origin - self._origin
         self._origin = new_origin
         if force:
