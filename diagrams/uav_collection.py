@@ -52,7 +52,10 @@ from lflh_drake.datasets.quadrotor import (
     cut_quadrotor_plans,
 )
 from lflh_drake.forests import Forest, distance_to_obstacles, random_free_point, resolve_forest
-from lflh_drake.robots import QUADROTOR, QuadrotorConfig
+from lflh_drake.navigation.ego_local_planner import EgoLocalPlannerConfig
+from lflh_drake.navigation.voxel_map import VoxelMapConfig
+from lflh_drake.robots import QUADROTOR, DepthCameraConfig, QuadrotorConfig
+from lflh_drake.systems.ego_planner_system import EgoPlannerSystem
 from lflh_drake.systems.quadrotor import QuadrotorHandles, add_quadrotor
 from lflh_drake.systems.random_flight_exploration import RandomFlightExploration
 from lflh_drake.systems.random_goals import RandomGoals
@@ -64,6 +67,9 @@ from lflh_drake.uav.goals import GoalConfig
 
 # Open space: the random policy starts here, at rest, facing +x.
 OPEN_SPACE_START = (0.0, 0.0, 1.5)
+# Ego-Planner's map samples every 4th pixel of its 640 x 480 camera: render that field of
+# view at that resolution (5 ms a frame in the record forest instead of ~40).
+EGO_CAMERA = DepthCameraConfig.preset("160x120")
 # The collision monitor checks the obstacles within this horizontal radius (m) of a
 # centre and takes a new centre once the body is half of it away.
 _MONITOR_RADIUS = 6.0
@@ -96,18 +102,42 @@ def straight_line_planner(wiring: PlannerWiring) -> OutputPort:
     return planner.GetOutputPort("reference")
 
 
+def add_ego_planner(
+    wiring: PlannerWiring, depth_image: OutputPort, camera: DepthCameraConfig = EGO_CAMERA
+) -> OutputPort:
+    """An :class:`EgoPlannerSystem` fed by ``depth_image`` (an abstract (H, W) float32
+    image of ``camera``), flying within the quadrotor's limits."""
+    config = EgoLocalPlannerConfig(
+        max_velocity=wiring.quadrotor.max_velocity,
+        max_acceleration=wiring.quadrotor.max_acceleration,
+        voxel_map=VoxelMapConfig(stride=1, free_stride=2),
+    )
+    planner = wiring.builder.AddNamedSystem(
+        "ego_planner", EgoPlannerSystem(camera, config, seed=wiring.seed)
+    )
+    wiring.builder.Connect(depth_image, planner.GetInputPort("depth_image"))
+    wiring.builder.Connect(wiring.state, planner.GetInputPort("state"))
+    wiring.builder.Connect(wiring.goal, planner.GetInputPort("goal"))
+    return planner.GetOutputPort("reference")
+
+
 def ego_planner(wiring: PlannerWiring) -> OutputPort:
-    """Ego-Planner on its own depth camera; raises ValueError while either system is
-    missing from this installation."""
+    """Ego-Planner on its own depth camera (:data:`EGO_CAMERA`) in the forest.
+
+    Raises ValueError while the depth camera system (``systems/depth_camera.py``) is
+    missing from this installation.
+    """
     try:
         from lflh_drake.systems.depth_camera import DepthCamera  # noqa: F401
-        from lflh_drake.systems.ego_planner_system import EgoPlannerSystem  # noqa: F401
     except ImportError as error:
         raise ValueError(
-            f"--policy ego needs Ego-Planner and its depth camera as Drake systems ({error}); "
-            "use --planner straight-line for the obstacle-blind stand-in"
+            f"--planner ego needs the depth camera as a Drake system ({error}); use "
+            "--planner straight-line for the obstacle-blind stand-in"
         ) from None
-    raise ValueError("the Ego-Planner factory is not wired yet: see diagrams/uav_collection.py")
+    raise ValueError(
+        "the depth camera is not wired into diagrams/uav_collection.ego_planner yet: feed "
+        "DepthCamera (state -> depth_image of EGO_CAMERA) to add_ego_planner"
+    )
 
 
 FLIGHT_PLANNERS: dict[str, PlannerFactory] = dict(
@@ -271,9 +301,9 @@ def flight_trajectory(times: np.ndarray, states: np.ndarray) -> np.ndarray:
 
 
 def forest_near(forest: Forest, center_W: np.ndarray, radius: float) -> Forest:
-    """The pillars and rings of ``forest`` that come within ``radius`` (m, horizontal) of
-    ``center_W``: every obstacle whose surface is within radius / 2 + d of a point
-    within radius / 2 of the centre, for any d < radius / 2, is kept."""
+    """The pillars and rings of ``forest`` whose surface comes within ``radius`` (m,
+    horizontally) of ``center_W``: for a point within radius / 2 of the centre, every
+    obstacle nearer than radius / 2 to it is among them."""
     pillars, rings = forest.pillars, forest.rings
     pillar_gap = np.hypot(*(pillars[:, :2] - center_W[:2]).T) - pillars[:, 2]
     ring_reach = rings[:, 4:6].max(axis=1) + rings[:, 6]

@@ -5,8 +5,10 @@ import json
 
 import numpy as np
 import pytest
+from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantValueSource
 
 from lflh_drake.cli import main
 from lflh_drake.datasets import (
@@ -22,7 +24,9 @@ from lflh_drake.datasets import (
     to_flight_frame,
 )
 from lflh_drake.diagrams.uav_collection import (
+    EGO_CAMERA,
     UavCollectionSettings,
+    add_ego_planner,
     forest_near,
     run_uav_collection,
 )
@@ -391,6 +395,27 @@ def test_goals_are_free_far_and_reissued_near(forest_flight):
         # A new goal: the body was within 5 m of the last one, or the flight restarted.
         near = np.linalg.norm(body - previous) < config.reach_tolerance + 0.1
         assert near or round(time, 9) in restarts
+
+
+def test_ego_planner_flies_the_collection_diagram():
+    # Ego-Planner wired by add_ego_planner, here on a camera that sees nothing (the real
+    # camera adds only the depth source): it flies to its goals, Bspline references and all.
+    camera = EGO_CAMERA
+
+    def blind_ego(wiring):
+        blank = np.zeros((camera.height, camera.width), np.float32)
+        depth = wiring.builder.AddSystem(ConstantValueSource(AbstractValue.Make(blank)))
+        return add_ego_planner(wiring, depth.get_output_port(0), camera)
+
+    settings = UavCollectionSettings(policy="ego", forest="lflh", minutes=0.1, seed=4, stride=50)
+    d = run_uav_collection(settings, planner=blind_ego)
+    assert len(d) >= 2 and len(d.goals) >= 1
+    speed = np.linalg.norm(d.trajectory[:, 3:6], axis=1)
+    assert speed.max() > 1.0
+    # The first segment flies toward the first goal.
+    first, end = d.segments[0]
+    start_gap, end_gap = np.linalg.norm(d.trajectory[[first, end - 1], :3] - d.goals[0, 1:], axis=1)
+    assert end_gap < start_gap - 1.0
 
 
 def test_cli_writes_files_and_same_seed_same_file(tmp_path, capsys):
