@@ -107,6 +107,35 @@ def path_length(positions_xy: ArrayLike) -> float:
     return float(np.linalg.norm(np.diff(positions_xy, axis=0), axis=1).sum())
 
 
+def success_weighted_path_length(
+    success: ArrayLike, shortest: ArrayLike, flown: ArrayLike
+) -> float:
+    """SPL (Anderson et al. 2018): (1/K) sum_i S_i l_i / max(p_i, l_i) over K attempts.
+
+    ``success`` (K,) 0/1, ``shortest`` (K,) the shortest path l_i (m; > 0 and finite
+    where S_i = 1, ignored elsewhere), ``flown`` (K,) the path flown p_i (m, >= 0). A
+    flight shorter than l_i (a shortcut l_i's search did not allow) scores 1, not more.
+    NaN for K = 0.
+    """
+    success = np.asarray(success, dtype=bool).reshape(-1)
+    shortest = np.asarray(shortest, dtype=float).reshape(-1)
+    flown = np.asarray(flown, dtype=float).reshape(-1)
+    if not success.shape == shortest.shape == flown.shape:
+        raise ValueError(
+            f"need success, shortest and flown of one length, got {success.shape}, "
+            f"{shortest.shape}, {flown.shape}"
+        )
+    if success.size == 0:
+        return math.nan
+    reached = shortest[success]
+    if not np.all(np.isfinite(reached) & (reached > 0.0)):
+        raise ValueError("a successful attempt needs a finite shortest path > 0")
+    if not np.all(flown >= 0.0):
+        raise ValueError("flown path lengths must be >= 0")
+    ratios = reached / np.maximum(flown[success], reached)
+    return float(ratios.sum() / success.size)
+
+
 # --------------------------------------------------------------------------- summaries
 
 

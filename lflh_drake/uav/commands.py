@@ -108,7 +108,9 @@ def add_collect_parser(uav_verbs: argparse._SubParsersAction) -> argparse.Argume
 
 def _uav_verb_adders() -> list[VerbAdder]:
     """Every ``uav`` sub-verb, one adder each (imported here, so ``lflh`` starts fast)."""
-    return [add_collect_parser]
+    from lflh_drake.uav.evaluation import add_evaluate_parser
+
+    return [add_collect_parser, add_evaluate_parser]
 
 
 def uav_subparsers(uav: argparse.ArgumentParser) -> argparse._SubParsersAction:
@@ -119,7 +121,7 @@ def uav_subparsers(uav: argparse.ArgumentParser) -> argparse._SubParsersAction:
 def add_uav_parsers(verbs: argparse._SubParsersAction) -> argparse._SubParsersAction:
     """Add ``lflh uav`` and its sub-verbs to the top-level ``verbs``; returns the
     sub-verb action (more verbs can be added to it)."""
-    uav = verbs.add_parser("uav", help="the quadrotor: flight data (collect)")
+    uav = verbs.add_parser("uav", help="the quadrotor: flight data (collect), Table III (evaluate)")
     uav_verbs = uav_subparsers(uav)
     for add in _uav_verb_adders():
         add(uav_verbs)
