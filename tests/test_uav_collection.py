@@ -423,6 +423,8 @@ def test_cli_writes_files_and_same_seed_same_file(tmp_path, capsys):
     assert main([*args, "--seed", "3", "--out", str(tmp_path / "a")]) == 0
     assert main([*args, "--seed", "3", "--out", str(tmp_path / "b"), "--no-plot"]) == 0
     assert main([*args, "--seed", "4", "--out", str(tmp_path / "c"), "--no-plot"]) == 0
+    # Same seed, same file, byte for byte.
+    assert (tmp_path / "a/plans.npz").read_bytes() == (tmp_path / "b/plans.npz").read_bytes()
     a, b, c = (np.load(tmp_path / name / "plans.npz") for name in "abc")
     assert sorted(a.files) == sorted(b.files)
     for key in a.files:
