@@ -27,6 +27,15 @@ Problem (``EgoPlannerConfig`` holds every number; m, s):
 Without obstacles this is the smooth, nearly straight minimum-jerk plan (the warm start,
 in closed form); only obstacles bend it.
 
+The online planner (:class:`EgoPairSolver`, used by
+:mod:`lflh_drake.navigation.ego_local_planner`) solves the same Js and Jd
+(``_smoothness_cost``, ``_feasibility_cost``, ``_ego_cost``) with Ego-Planner's {p, v}-pair
+term as Jc (:func:`pair_penalty`: c = clearance - (Q - p).v; 0 for c <= 0, c^3 up to the
+clearance, then its C2 quadratic continuation), per-axis feasibility
+(``feasibility_norm="axis"``), its first and last three control points pinned by the
+start and end states, and any number of control points. With the pairs fixed it is
+convex. The decoder's defaults are untouched by it.
+
 Collision distance d_ij (``collision_model``):
 
 - ``"anchor"`` (default), LfLH's convexified form: u = direction from the obstacle centre
