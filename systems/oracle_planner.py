@@ -45,8 +45,9 @@ class OraclePlanner(LeafSystem):
     reference is then, whenever the goal input changes (checked every
     ``config.check_period`` s).
 
-    Parameters: ``forest`` (planned around with the sphere radius of ``robot`` plus
-    ``config.margin`` at the start's altitude), ``robot``, ``config``.
+    Parameters: ``forest`` (planned around at the start's altitude with the sphere radius
+    of ``robot`` plus each of ``config.margins`` in turn), ``robot``, ``config``,
+    ``altitude`` (m; default the start's).
     """
 
     def __init__(
@@ -59,7 +60,10 @@ class OraclePlanner(LeafSystem):
         super().__init__()
         self._config = OracleConfig() if config is None else config
         altitude = float(forest.start[2]) if altitude is None else float(altitude)
-        self._plane = flight_plane(forest, altitude, robot.collision_radius + self._config.margin)
+        self._planes = [
+            flight_plane(forest, altitude, robot.collision_radius + margin)
+            for margin in self._config.margins
+        ]
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._goal_port = self.DeclareVectorInputPort("goal", 3)
         hold = PiecewisePolynomial(np.zeros((3, 1)))
@@ -77,7 +81,9 @@ class OraclePlanner(LeafSystem):
 
     def _plan(self, context: Context, state: State, p_W: np.ndarray, v_W: np.ndarray) -> None:
         goal = self._goal_port.Eval(context)
-        trajectory = oracle_reference(self._plane, p_W, v_W, goal, context.get_time(), self._config)
+        trajectory = oracle_reference(
+            self._planes, p_W, v_W, goal, context.get_time(), self._config
+        )
         plan = _Plan(tuple(float(g) for g in goal), trajectory)
         state.get_mutable_abstract_state(self._plan_index).set_value(plan)
 

@@ -2,16 +2,18 @@
 
 It is no baseline (it sees the whole forest, not a camera): it exercises the evaluation
 harness with a planner that should reach nearly every goal, and bounds what a planner can
-score. A plan is the path of :func:`lflh_drake.uav.paths.shortest_path` in a flight plane
-inflated by the sphere radius plus a safety margin, resampled every ``spacing`` m and
-timed by a trapezoidal speed profile (``speed``, ``acceleration``) from the current
-reference speed down to rest at the goal; a C2 cubic spline through those timed points
-is the reference (its corners are rounded, which the margin absorbs).
+score. A plan is the path of :func:`lflh_drake.uav.paths.shortest_path` in the flight
+plane of the sphere radius plus a safety margin (where the goal is reachable in it; else
+in planes of smaller margins, down to none), resampled every ``spacing`` m and timed by
+a trapezoidal speed profile (``speed``, ``acceleration``) from the current reference
+speed down to rest at the goal; a C2 cubic spline through those timed points is the
+reference (its corners are rounded, which the margin absorbs).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,7 +27,7 @@ from lflh_drake.uav.paths import FlightPlane, shortest_path
 class OracleConfig:
     """Flight of the oracle planner (m, m/s, m/s^2, s)."""
 
-    margin: float = 0.3  # added to the sphere radius when planning
+    margins: tuple[float, ...] = (0.15, 0.0)  # added to the sphere radius, tried in turn
     speed: float = 1.5  # cruise speed along the path
     acceleration: float = 1.0  # along the path, speeding up and braking
     spacing: float = 0.25  # between the spline's knots along the path
@@ -35,8 +37,10 @@ class OracleConfig:
         for name in ("speed", "acceleration", "spacing", "check_period"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"OracleConfig.{name} must be > 0, got {getattr(self, name)}")
-        if self.margin < 0.0:
-            raise ValueError(f"OracleConfig.margin must be >= 0, got {self.margin}")
+        if not self.margins or min(self.margins) < 0.0:
+            raise ValueError(
+                f"OracleConfig.margins must be >= 0 (one at least), got {self.margins}"
+            )
 
 
 def resample_polyline(points: ArrayLike, spacing: float) -> np.ndarray:
@@ -72,7 +76,7 @@ def trapezoid_times(
 
 
 def oracle_reference(
-    plane: FlightPlane,
+    planes: Sequence[FlightPlane],
     p_W: ArrayLike,
     v_W: ArrayLike,
     goal_W: ArrayLike,
@@ -80,12 +84,19 @@ def oracle_reference(
     config: OracleConfig,
 ) -> PiecewisePolynomial:
     """The reference (p_W against absolute time from ``time``) from p_W (3,) moving at
-    v_W (3,) to rest at ``goal_W`` along the shortest path in ``plane``; a point held at
-    p_W if the plane has no path (or the goal is already there)."""
+    v_W (3,) to rest at ``goal_W`` along the shortest path in the first of ``planes``
+    where the goal is reachable from p_W; a point held at p_W if there is none (or the
+    goal is already there)."""
     p_W = np.asarray(p_W, dtype=float).reshape(3)
     v_W = np.asarray(v_W, dtype=float).reshape(3)
     goal = np.asarray(goal_W, dtype=float).reshape(3)
-    length, path = shortest_path(plane, p_W, goal)
+    length = math.inf
+    for plane in planes:
+        reachable = plane.reachable_from(plane.nearest_free_centre(p_W))
+        cell = plane.cell_of(goal)
+        if np.all((cell >= 0) & (cell < reachable.shape)) and reachable[cell[0], cell[1]]:
+            length, path = shortest_path(plane, p_W, goal, reachable)
+            break
     if not math.isfinite(length) or length < config.spacing:
         return PiecewisePolynomial(p_W.reshape(3, 1))
     points = resample_polyline(path, config.spacing)

@@ -362,6 +362,14 @@ class FlightPlane:
                     push(frontier, (new_cost + hypot(x - goal_x, y - goal_y), new_cost, neighbour))
         return None
 
+    def nearest_free_centre(self, p_W: ArrayLike) -> np.ndarray:
+        """(3,) the centre of the free cell nearest p_W (at p_W's height): p_W's own cell
+        if it is free. Raises ValueError if no cell is free."""
+        p = np.asarray(p_W, dtype=float).reshape(3)
+        if self.is_free(p):
+            return np.array([*self.centre_of(self.cell_of(p)), p[2]])
+        return np.array([*self.centre_of(_nearest_free_cell(self, p, self.free)), p[2]])
+
     def reachable_from(self, p_W: ArrayLike) -> np.ndarray:
         """(nx, ny) bool: the free cells 8-connected to the cell of ``p_W``."""
         cell = self.cell_of(p_W)
