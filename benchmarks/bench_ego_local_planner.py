@@ -3,15 +3,17 @@
 A body flies the planner's own reference perfectly (position and velocity of the plan,
 yaw toward the flight direction 1 s ahead, as Ego-Planner's trajectory server) through a
 forest of the ``lflh`` preset (40 x 40 m, 400 pillars, 400 rings) to random goals 20 m
-apart, seeing it with the 640 x 480 depth camera at 30 Hz: every frame is fused (hits at
-stride 4, free space at stride 8) and the trajectory checked; the planner replans at
-10 Hz. Reported: wall time per simulated second by component (rendering is the camera's,
-not the planner's), then per call: fusion of one frame (hits, free space, update),
-inflating the whole window from scratch, A* around a colliding segment, one pair solve,
-one replan, and the one-time CasADi build per number of control points. The flight's
-closest approach to the obstacles (m) and peak reference speed are printed too.
+apart, seeing it with the 640 x 480 depth camera: every frame (30 Hz, or ``--fusion-hz``)
+is fused (hits at stride 4, free space at stride 8) and the trajectory checked; the
+planner replans at 10 Hz. Times are CPU times of this thread (the machine is shared).
+Reported: time per simulated second by component (rendering is the camera's, not the
+planner's), then per call: fusion of one frame (hits, free space, update), inflating the
+whole window from scratch, A* around a colliding segment, one pair solve, one replan, and
+the one-time CasADi build per number of control points. The flight's closest approach
+to the obstacles (m) and peak reference speed are printed too.
 
-Run: ``python benchmarks/bench_ego_local_planner.py [--seconds 20] [--seed 0]``.
+Run: ``python benchmarks/bench_ego_local_planner.py [--seconds 20] [--seed 0]
+[--fusion-hz 30]``.
 """
 
 from __future__ import annotations
@@ -29,9 +31,6 @@ from lflh_drake.navigation.ego_replan import EgoReplanFsm, PlannerMode
 from lflh_drake.navigation.voxel_map import CameraIntrinsics
 from lflh_drake.robots import DepthCameraConfig
 
-FRAME_PERIOD = 1.0 / 30.0
-FRAMES_PER_REPLAN = 3  # 10 Hz
-
 
 def _minimum(function, repeats: int = 20) -> float:  # noqa: ANN001
     best = np.inf
@@ -42,7 +41,7 @@ def _minimum(function, repeats: int = 20) -> float:  # noqa: ANN001
     return best
 
 
-def fly(seconds: float, seed: int) -> dict:
+def fly(seconds: float, seed: int, fusion_hz: float = 30.0) -> dict:
     forest = generate_forest("lflh", seed)
     obstacles = forest.obstacles
     camera = DepthCameraConfig()
@@ -63,9 +62,10 @@ def fly(seconds: float, seed: int) -> dict:
     render_time, goals, path, speeds = 0.0, 0, [position], [0.0]
     solve_time = astar_time = 0.0
     solves = astar_calls = 0
-    frames = int(round(seconds / FRAME_PERIOD))
+    frames = int(round(seconds * fusion_hz))
+    next_replan = 0.0
     for frame in range(frames):
-        t = frame * FRAME_PERIOD
+        t = frame / fusion_hz
         state = fsm.trajectory.state(t)
         position, velocity = state[0], state[1]
         chord = fsm.trajectory.sample([t + 1.0])[0] - position
@@ -76,7 +76,8 @@ def fly(seconds: float, seed: int) -> dict:
         depth = render_depth(X_WC, camera, obstacles)
         render_time += time.thread_time() - started
         fsm.fuse(depth, X_WC.GetAsMatrix4(), intrinsics, t, position, velocity)
-        if frame % FRAMES_PER_REPLAN == 0:
+        if t >= next_replan - 1e-9:
+            next_replan += config.replan_period
             before = fsm.num_replans
             previous = fsm.trajectory
             fsm.replan(t, position, velocity)
@@ -95,7 +96,7 @@ def fly(seconds: float, seed: int) -> dict:
     clearance = distance_to_obstacles(forest, np.array(path))
     return {
         "fsm": fsm,
-        "seconds": frames * FRAME_PERIOD,
+        "seconds": frames / fusion_hz,
         "render": render_time,
         "goals": goals,
         "clearance": float(clearance.min()),
@@ -114,8 +115,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated flight (s)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--fusion-hz",
+        type=float,
+        default=30.0,
+        help="frames fused per s (the camera's 30 Hz; Ego-Planner's grid map updates at 20 Hz)",
+    )
     args = parser.parse_args()
-    result = fly(args.seconds, args.seed)
+    result = fly(args.seconds, args.seed, args.fusion_hz)
     fsm, seconds = result["fsm"], result["seconds"]
     times = fsm.times
     print(
@@ -126,8 +133,8 @@ def main() -> None:
     )
     print(f"\n{'component':<36}{'ms per simulated s':>20}{'calls per s':>14}")
     rows = [
-        ("fusion (30 Hz, 640x480, stride 4/8)", times.fusion, times.fusions),
-        ("trajectory check (30 Hz)", times.check, times.checks),
+        (f"fusion ({args.fusion_hz:g} Hz, 640x480, stride 4/8)", times.fusion, times.fusions),
+        (f"trajectory check ({args.fusion_hz:g} Hz)", times.check, times.checks),
         ("replanning (10 Hz + on collision)", times.replan, times.replans),
     ]
     for name, total, calls in rows:
@@ -159,9 +166,8 @@ def main() -> None:
     print(f"\n{'per call (min of repeats / flight mean)':<44}{'ms':>8}")
     for name, seconds_per_call in per_call:
         print(f"{name:<44}{1e3 * seconds_per_call:>8.2f}")
-    print(
-        f"{'A* around a colliding segment (mean)':<44}{1e3 * astar_time / max(astar_calls, 1):>8.2f}"
-    )
+    astar_mean = astar_time / max(astar_calls, 1)
+    print(f"{'A* around a colliding segment (mean)':<44}{1e3 * astar_mean:>8.2f}")
     print(f"{'pair solve, sqpmethod + qrqp (mean)':<44}{1e3 * solve_time / max(solves, 1):>8.2f}")
     print(f"{'replanning step (mean)':<44}{1e3 * times.replan / max(times.replans, 1):>8.2f}")
     print(f"{'CasADi build per n, once (mean)':<44}{1e3 * result['build']:>8.2f}")

@@ -92,8 +92,8 @@ class EgoPlannerSystem(LeafSystem):
     Parameters: ``camera`` (intrinsics width, height, fx, fy, cx, cy; mounting p_BC [m],
     rpy_BC [rad] if it has them, e.g. a ``DepthCameraConfig``), ``config`` (every
     Ego-Planner number: limits, weights, clearance, horizon, map), ``fusion_period``
-    (default 1 / camera.rate_hz, or 1/30 s), ``seed`` (the random detours after failed
-    replans).
+    (default 1 / camera.rate_hz, or 1/30 s; Ego-Planner's grid map updates on a 0.05 s
+    timer, a third cheaper), ``seed`` (the random detours after failed replans).
     """
 
     def __init__(

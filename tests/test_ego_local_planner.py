@@ -259,3 +259,21 @@ def test_the_fsm_reaches_an_open_goal_and_stops_replanning(planner):
     assert fsm.trajectory is plan
     fsm.replan(plan.end_time + 0.1, goal, np.zeros(3))
     assert fsm.mode == PlannerMode.GOAL_REACHED
+
+
+def test_a_solver_breakdown_in_flight_is_a_logged_emergency_stop(planner, monkeypatch, caplog):
+    position = np.array([0.0, 0.0, 1.0])
+    fsm = EgoReplanFsm.create(planner, position)
+    fsm.set_goal([8.0, 0.0, 1.0], position)
+    fsm.replan(0.0, position, np.zeros(3))
+    assert fsm.mode == PlannerMode.FLYING
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("qrqp broke down")
+
+    monkeypatch.setattr(planner._solver, "solve", broken)
+    state = fsm.trajectory.state(0.5)
+    with caplog.at_level("WARNING"):
+        fsm.replan(0.5, state[0], state[1])  # the map is empty: nothing collides
+    assert fsm.mode == PlannerMode.EMERGENCY_STOP and fsm.trajectory.reason == "stop"
+    assert "emergency stop at t = 0.50 s: solver error: qrqp broke down" in caplog.text

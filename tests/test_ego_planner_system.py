@@ -145,7 +145,7 @@ def test_a_new_goal_starts_a_new_flight_and_the_emergency_flag_follows_the_fsm()
     flight = dut.flight(context)
     np.testing.assert_array_equal(flight.global_start, start)  # from the body, at rest
     assert dut.GetOutputPort("emergency_stop").Eval(context)[0] == 0.0
-    flight._emergency_stop(0.25, start, np.zeros(3))
+    flight._emergency_stop(0.25, start, np.zeros(3), "test")
     # The outputs follow the flight at its next update (the fusion at 0.2667 s; at
     # 0.3 s, at rest, it would plan again from the odometry).
     simulator.AdvanceTo(0.27)

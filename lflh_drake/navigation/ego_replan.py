@@ -10,9 +10,10 @@ One :class:`EgoReplanFsm` flies one goal at a time on its own perception:
   toward the local target (Ego-Planner's planFromCurrentTraj: from the trajectory, then a
   fresh quintic, then a quintic through a random detour), or, for a new goal and after
   an emergency stop once the body is slower than ``stop_speed``, from the odometry.
-  A failed replan keeps the current trajectory. Within ``no_replan_distance`` of the
-  goal nothing is replanned; when the trajectory that ends at the goal is over, the goal
-  is reached.
+  A failed replan keeps the current trajectory (unless it collides within
+  ``emergency_time``); a breakdown inside the solver is a logged emergency stop, never an
+  exception. Within ``no_replan_distance`` of the goal nothing is replanned; when the
+  trajectory that ends at the goal is over, the goal is reached.
 
 The trajectory is always defined: before the first plan and after reaching the goal it
 holds a point. Modes are :class:`PlannerMode`. Units m, s; frame W.
@@ -20,6 +21,7 @@ holds a point. Modes are :class:`PlannerMode`. Units m, s; frame W.
 
 from __future__ import annotations
 
+import logging
 import time as _time
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -35,6 +37,8 @@ from lflh_drake.navigation.ego_local_planner import (
     stopping_control_points,
 )
 from lflh_drake.navigation.voxel_map import CameraIntrinsics, VoxelMap
+
+_LOG = logging.getLogger(__name__)
 
 
 class PlannerMode(IntEnum):
@@ -141,13 +145,8 @@ class EgoReplanFsm:
         self.times.fusions += 1
         if self.mode != PlannerMode.FLYING:
             return
-        hit = self.collision_time(time)
-        if hit is None:
-            return
-        if self._replan_from_trajectory(time):
-            return
-        if hit - time < self.config.emergency_time:
-            self._emergency_stop(time, position, velocity)
+        if self.collision_time(time) is not None:
+            self._react(self._replan_from_trajectory(time), time, position, velocity)
 
     def collision_time(self, time: float) -> float | None:
         """Absolute time of the first point of the trajectory from ``time`` to the end of
@@ -188,10 +187,7 @@ class EgoReplanFsm:
             return
         if np.linalg.norm(self.goal - position) < self.config.no_replan_distance:
             return
-        if not self._replan_from_trajectory(time):
-            hit = self.collision_time(time)
-            if hit is not None and hit - time < self.config.emergency_time:
-                self._emergency_stop(time, position, velocity)
+        self._react(self._replan_from_trajectory(time), time, position, velocity)
 
     def _target(self, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return local_target(position, self.global_start, self.goal, self.config)
@@ -202,8 +198,12 @@ class EgoReplanFsm:
         start_state: np.ndarray,
         previous: LocalPlan | None,
         random_detours: int,
-    ) -> bool:
-        """Ego-Planner's sequence of tries; installs the first plan that succeeds."""
+    ) -> str:
+        """Ego-Planner's sequence of tries; installs the first plan that succeeds.
+
+        Returns "ok", "failed" (keep flying the current trajectory unless it collides
+        soon), or "solver error" when a try broke down inside the solver (stop).
+        """
         target, target_velocity = self._target(start_state[0])
         tries: list[tuple[LocalPlan | None, np.ndarray | None]] = []
         if previous is not None:
@@ -212,6 +212,7 @@ class EgoReplanFsm:
         for _ in range(random_detours):
             tries.append((None, self._random_waypoint(start_state[0], target)))
         started = _time.thread_time()
+        outcome = "failed"
         for base, waypoint in tries:
             plan = self.planner.plan(
                 self.map, start_state, target, target_velocity, time, base, waypoint
@@ -222,13 +223,16 @@ class EgoReplanFsm:
                 self.trajectory = plan
                 self.mode = PlannerMode.FLYING
                 self.consecutive_failures = 0
+                outcome = "ok"
                 break
             self.num_failures += 1
+            if plan.reason.startswith("solver error"):
+                outcome = "solver error"
         else:
             self.consecutive_failures += 1
         self.times.replan += _time.thread_time() - started
         self.times.replans += 1
-        return self.consecutive_failures == 0
+        return outcome
 
     def _random_waypoint(self, start: np.ndarray, target: np.ndarray) -> np.ndarray:
         """Ego-Planner's random detour: the midpoint shifted sideways and up or down, more
@@ -245,7 +249,7 @@ class EgoReplanFsm:
         shift = self.rng.uniform(-0.5, 0.5, 2) * length * growth
         return (start + target) / 2.0 + shift[0] * 0.8 * horizontal + shift[1] * 0.4 * vertical
 
-    def _replan_from_trajectory(self, time: float) -> bool:
+    def _replan_from_trajectory(self, time: float) -> str:
         plan = self.trajectory
         start_state = plan.state(time)
         usable = time < plan.end_time - plan.knot_span
@@ -253,11 +257,27 @@ class EgoReplanFsm:
 
     def _replan_from_odometry(
         self, time: float, position: np.ndarray, velocity: np.ndarray
-    ) -> bool:
+    ) -> None:
         start_state = np.stack([position, velocity, np.zeros(3)])
-        return self._attempt(time, start_state, None, random_detours=2)
+        if self._attempt(time, start_state, None, random_detours=2) == "solver error":
+            self._emergency_stop(time, position, velocity, self.last_reason)
 
-    def _emergency_stop(self, time: float, position: ArrayLike, velocity: ArrayLike) -> None:
+    def _react(self, outcome: str, time: float, position: ArrayLike, velocity: ArrayLike) -> None:
+        """After a replan of the flown trajectory: stop if the solver broke down or the
+        kept trajectory collides within ``emergency_time``."""
+        if outcome == "ok":
+            return
+        if outcome == "solver error":
+            self._emergency_stop(time, position, velocity, self.last_reason)
+            return
+        hit = self.collision_time(time)
+        if hit is not None and hit - time < self.config.emergency_time:
+            self._emergency_stop(time, position, velocity, f"collision in {hit - time:.2f} s")
+
+    def _emergency_stop(
+        self, time: float, position: ArrayLike, velocity: ArrayLike, reason: str
+    ) -> None:
+        _LOG.warning("Ego-Planner emergency stop at t = %.2f s: %s", time, reason)
         control = stopping_control_points(position, velocity, self.config)
         self.trajectory = LocalPlan(control, 0.1, float(time), True, "stop")
         self.mode = PlannerMode.EMERGENCY_STOP
