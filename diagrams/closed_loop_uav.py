@@ -16,8 +16,13 @@ it needs, such as Ego-Planner's depth camera, wires ``state`` and ``goal`` and r
 the ``reference`` output). A :class:`~lflh_drake.uav.monitor.FlightMonitor` checks the
 swept body sphere against the true forest after every step and splits the flown
 distance among the goals; afterwards each goal's shortest path l_i is found from where
-it was issued (:func:`lflh_drake.uav.paths.shortest_path`) and the trial's SPL follows
-(:func:`lflh_drake.metrics.success_weighted_path_length`).
+it was issued to where it first comes within the goal tolerance, where a flight to it
+ends (:func:`lflh_drake.uav.paths.shortest_path`), and the trial's SPL follows
+(:func:`lflh_drake.metrics.success_weighted_path_length`) over the goals reached or
+failed by the collision (the goal the cap cuts short is neither).
+
+The first goal is drawn before the flight: the body starts at rest yawed toward it, so
+a forward-looking camera sees the way.
 
 Every random number comes from (seed, trial): the forest (seed + trial) and the goals
 (``SeedSequence([seed + trial, 1])``), and the planner's own seed (seed + trial).
@@ -25,7 +30,6 @@ Every random number comes from (seed, trial): the forest (seed + trial) and the 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -415,8 +419,3 @@ def _draw_flight(meshcat: Meshcat, outcome: FlightOutcome, states: np.ndarray) -
     if outcome.collision_point is not None:
         meshcat.SetObject("/lflh/collision", Sphere(0.25), Rgba(1.0, 0.0, 0.0, 0.8))
         meshcat.SetTransform("/lflh/collision", RigidTransform(outcome.collision_point))
-
-
-def replace_trial(settings: TrialSettings, trial: int) -> TrialSettings:
-    """``settings`` for another trial."""
-    return dataclasses.replace(settings, trial=trial)
