@@ -50,8 +50,7 @@ def fly(seconds: float, seed: int, fusion_hz: float = 30.0) -> dict:
     planner = EgoLocalPlanner(config)
     # The one-time CasADi builds, apart from the flight: one Function per n in use.
     build_started = time.thread_time()
-    for n in range(9, 33):
-        planner._solver._functions_for(n)
+    planner.solver.prepare(range(9, 33))
     build_time = (time.thread_time() - build_started) / 24
     rng = np.random.default_rng(seed)
     position = np.array([*forest.start[:2], 1.0])

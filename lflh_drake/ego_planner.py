@@ -91,6 +91,7 @@ H_xx^-1 dL/dx, ~0.1 ms per 2D plan. Failed samples get zero gradients and valid 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
 
@@ -830,6 +831,10 @@ class EgoPlanner:
         return free, iterations
 
 
+# (config, pair slots, n) -> (nlpsol, evaluate): the pair problems built so far.
+_PAIR_FUNCTIONS: dict[tuple[EgoPlannerConfig, int, int], tuple[ca.Function, ca.Function]] = {}
+
+
 @dataclass(frozen=True, eq=False)
 class PairSolution:
     """One solve of :class:`EgoPairSolver`.
@@ -865,7 +870,7 @@ class EgoPairSolver:
     exact Hessian (``qrqp``) reaches it in a few Newton steps. The knot span and lc are
     parameters (time re-allocation stretches the knots, a colliding result doubles lc),
     so one CasADi Function per number of control points n serves every solve; they are
-    built on first use (~20 ms) and cached.
+    built on first use (~40 ms) and cached for the process.
 
     Pairs are given per control point in ``pair_slots`` slots; only the free points'
     pairs enter (Ego-Planner's distance cost runs over the same points).
@@ -878,7 +883,6 @@ class EgoPairSolver:
             raise ValueError(f"pair_slots must be an integer >= 1, got {pair_slots}")
         self._config = config
         self._slots = int(pair_slots)
-        self._functions: dict[int, tuple[ca.Function, ca.Function]] = {}
 
     @property
     def config(self) -> EgoPlannerConfig:
@@ -939,10 +943,20 @@ class EgoPairSolver:
         solver = ca.nlpsol("ego_pairs", "sqpmethod", {"x": x, "p": parameters, "f": cost}, options)
         return solver, evaluate
 
+    def prepare(self, counts: Iterable[int]) -> None:
+        """Build the Functions for these numbers of control points now (~40 ms each)."""
+        for n in counts:
+            if int(n) != n or n < 7:
+                raise ValueError(f"numbers of control points must be integers >= 7, got {n}")
+            self._functions_for(int(n))
+
     def _functions_for(self, n: int) -> tuple[ca.Function, ca.Function]:
-        if n not in self._functions:
-            self._functions[n] = self._build(n)
-        return self._functions[n]
+        # Shared by every solver of this process with the same settings: a flight's
+        # planner is rebuilt with each diagram, the Functions need not be.
+        key = (self._config, self._slots, n)
+        if key not in _PAIR_FUNCTIONS:
+            _PAIR_FUNCTIONS[key] = self._build(n)
+        return _PAIR_FUNCTIONS[key]
 
     def _pack(
         self,

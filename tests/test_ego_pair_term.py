@@ -178,3 +178,13 @@ def test_pair_problem_refuses_bad_shapes(solver):
         solver.solve(control[:6], ts, *(np.zeros((6, 2, 3)),) * 2, np.zeros((6, 2)))
     with pytest.raises(ValueError, match="knot_span"):
         solver.solve(control, 0.0, *(np.zeros((n, 2, 3)),) * 2, np.zeros((n, 2)))
+
+
+def test_solvers_with_equal_settings_share_their_functions(solver):
+    twin = EgoPairSolver(solver.config, pair_slots=2)
+    twin.prepare([9])
+    assert twin._functions_for(9) is solver._functions_for(9)
+    other = EgoPairSolver(solver.config, pair_slots=3)
+    assert other._functions_for(9) is not solver._functions_for(9)
+    with pytest.raises(ValueError, match="integers >= 7"):
+        twin.prepare([6])

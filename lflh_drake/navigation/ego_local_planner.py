@@ -436,6 +436,11 @@ class EgoLocalPlanner:
     def config(self) -> EgoLocalPlannerConfig:
         return self._config
 
+    @property
+    def solver(self) -> EgoPairSolver:
+        """The pair solver (``solver.prepare(range(9, 33))`` builds its Functions ahead)."""
+        return self._solver
+
     # -- initial trajectory --------------------------------------------------------------
 
     def initial_control_points(
