@@ -3,15 +3,22 @@
 obstacles) and an optional ground plane.
 
 One :class:`Obstacles3D` is what the depth camera renders, what the collision monitor
-checks the body sphere against and what a forest file turns into. Frame: W (z up), m.
+checks the body sphere against (:func:`sphere_clearance`) and what a forest file turns
+into. Frame: W (z up), m.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+
+# (point, obstacle) elements evaluated at once by sphere_clearance.
+_MAX_ELEMENTS_PER_CHUNK = 1 << 18
+# Bisection steps of the ellipsoid distance: the bracket shrinks to 2^-60 of its width.
+_ELLIPSOID_BISECTIONS = 60
 
 
 def _rows(value: object, width: int, name: str) -> np.ndarray:
@@ -24,7 +31,7 @@ def _rows(value: object, width: int, name: str) -> np.ndarray:
     return array
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Obstacles3D:
     """Obstacles in W.
 
@@ -75,6 +82,27 @@ class Obstacles3D:
     def __len__(self) -> int:
         return len(self.cylinders) + len(self.capsules) + len(self.ellipsoids)
 
+    @cached_property
+    def bounding_cylinders(self) -> np.ndarray:
+        """(N + M + K, 5) vertical cylinders (x, y, radius, z_min, z_max) that contain the
+        cylinders, capsules and ellipsoids, in that order: what renderers cull with."""
+        p0, p1, r = self.capsules[:, 0:3], self.capsules[:, 3:6], self.capsules[:, 6]
+        capsules = np.column_stack(
+            [
+                0.5 * (p0[:, :2] + p1[:, :2]),
+                0.5 * np.hypot(*(p1[:, :2] - p0[:, :2]).T) + r,
+                np.minimum(p0[:, 2], p1[:, 2]) - r,
+                np.maximum(p0[:, 2], p1[:, 2]) + r,
+            ]
+        )
+        e = self.ellipsoids
+        ellipsoids = np.column_stack(
+            [e[:, 0:2], np.maximum(e[:, 3], e[:, 4]), e[:, 2] - e[:, 5], e[:, 2] + e[:, 5]]
+        )
+        bounds = np.vstack([self.cylinders, capsules.reshape(-1, 5), ellipsoids.reshape(-1, 5)])
+        bounds.setflags(write=False)
+        return bounds
+
 
 def ring_capsules(
     center: np.ndarray,
@@ -102,3 +130,81 @@ def ring_capsules(
         axis=1,
     )
     return np.hstack([points[:-1], points[1:], np.full((segments, 1), tube_radius)])
+
+
+def sphere_clearance(p_W: np.ndarray, obstacles: Obstacles3D) -> np.ndarray:
+    """Signed distance (m) from each point p_W (P, 3) to the nearest obstacle surface.
+
+    Positive outside every obstacle, negative inside one; a sphere of radius r centred at
+    the point touches an obstacle iff the clearance is <= r. Exact for cylinders (side and
+    caps), capsules and the ground (``z - ground_z``); for ellipsoids exact outside (the
+    closest-point root found by bisection, to ~1e-12 m) and, inside, a bound
+    -min(semi-axes) * (1 - |q / a|) of the right sign that is never below the true value.
+    Returns +inf where there is no obstacle.
+    """
+    points = np.asarray(p_W, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"sphere_clearance: p_W must have shape (P, 3), got {points.shape}")
+    clearance = np.full(len(points), np.inf)
+    if obstacles.ground_z is not None:
+        clearance = points[:, 2] - obstacles.ground_z
+    for rows, distance in (
+        (obstacles.cylinders, _cylinder_distances),
+        (obstacles.capsules, _capsule_distances),
+        (obstacles.ellipsoids, _ellipsoid_distances),
+    ):
+        if len(rows) == 0 or len(points) == 0:
+            continue
+        chunk = max(1, _MAX_ELEMENTS_PER_CHUNK // len(rows))
+        for start in range(0, len(points), chunk):
+            block = points[start : start + chunk, None, :]
+            nearest = distance(block, rows).min(axis=1)
+            np.minimum(
+                clearance[start : start + chunk], nearest, out=clearance[start : start + chunk]
+            )
+    return clearance
+
+
+def _cylinder_distances(p: np.ndarray, cylinders: np.ndarray) -> np.ndarray:
+    """(P, N) signed distances from points (P, 1, 3) to finite vertical cylinders."""
+    radial = np.hypot(p[..., 0] - cylinders[:, 0], p[..., 1] - cylinders[:, 1]) - cylinders[:, 2]
+    axial = np.maximum(cylinders[:, 3] - p[..., 2], p[..., 2] - cylinders[:, 4])
+    outside = np.hypot(np.maximum(radial, 0.0), np.maximum(axial, 0.0))
+    return outside + np.minimum(np.maximum(radial, axial), 0.0)
+
+
+def _capsule_distances(p: np.ndarray, capsules: np.ndarray) -> np.ndarray:
+    """(P, M) signed distances from points (P, 1, 3) to capsules."""
+    a, b = capsules[:, 0:3], capsules[:, 3:6]
+    ab = b - a
+    length_sq = np.maximum(np.einsum("mi,mi->m", ab, ab), 1e-300)
+    ap = p - a
+    s = np.clip(np.einsum("pmi,mi->pm", ap, ab) / length_sq, 0.0, 1.0)
+    offset = ap - s[..., None] * ab
+    return np.sqrt(np.einsum("pmi,pmi->pm", offset, offset)) - capsules[:, 6]
+
+
+def _ellipsoid_distances(p: np.ndarray, ellipsoids: np.ndarray) -> np.ndarray:
+    """(P, K) signed distances from points (P, 1, 3) to axis-aligned ellipsoids.
+
+    Outside, the closest surface point is x_i = a_i^2 q_i / (t + a_i^2) for the root t > 0
+    of sum (a_i q_i / (t + a_i^2))^2 = 1 (q the point relative to the centre), which is
+    decreasing in t and <= 1 at t = |a * q|: bisection on [0, |a * q|] finds it.
+    """
+    q = np.abs(p - ellipsoids[:, 0:3])
+    a = ellipsoids[:, 3:6]
+    a_sq = a * a
+    scaled = np.sqrt(np.einsum("pki,pki->pk", q / a, q / a))
+    low = np.zeros(scaled.shape)
+    high = np.sqrt(np.einsum("pki,pki->pk", a * q, a * q))
+    for _ in range(_ELLIPSOID_BISECTIONS):
+        middle = 0.5 * (low + high)
+        ratio = a * q / (middle[..., None] + a_sq)
+        above = np.einsum("pki,pki->pk", ratio, ratio) > 1.0
+        low = np.where(above, middle, low)
+        high = np.where(above, high, middle)
+    t = 0.5 * (low + high)
+    closest = a_sq * q / (t[..., None] + a_sq)
+    outside = np.sqrt(np.einsum("pki,pki->pk", q - closest, q - closest))
+    inside = -a.min(axis=-1) * (1.0 - scaled)
+    return np.where(scaled > 1.0, outside, inside)

@@ -126,6 +126,24 @@ class DepthCameraConfig:
             cy=self.cy * factor,
         )
 
+    def strided(self, stride: int) -> DepthCameraConfig:
+        """The camera made of every ``stride``-th row and column of this one (pixels 0,
+        stride, 2 stride, ...): the exact pixels ``depth_to_points(..., stride)`` reads,
+        rendered without the others."""
+        if isinstance(stride, bool) or not isinstance(stride, (int, np.integer)) or stride < 1:
+            raise ValueError(
+                f"DepthCameraConfig.strided: stride must be an integer >= 1, got {stride!r}"
+            )
+        return replace(
+            self,
+            width=-(-self.width // stride),
+            height=-(-self.height // stride),
+            fx=self.fx / stride,
+            fy=self.fy / stride,
+            cx=(self.cx - 0.5) / stride + 0.5,
+            cy=(self.cy - 0.5) / stride + 0.5,
+        )
+
     @classmethod
     def preset(cls, name: str) -> DepthCameraConfig:
         """One of ``DEPTH_CAMERA_PRESETS`` ("640x480", "320x240", "160x120", "64x48")."""
