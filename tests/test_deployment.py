@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -225,10 +226,17 @@ def test_batch_check_agrees_with_one_at_a_time():
 # --------------------------------------------------------------------------- state machine
 
 
-def test_unsafe_command_is_slowed_along_the_same_arc():
+def test_unsafe_command_is_slowed_on_a_tighter_or_the_same_arc():
+    # Half speed still hits the wall, a quarter keeps clear: by default the turn rate is
+    # kept (a tighter arc) ...
     decision = _decide(_wall_scan(0.6), [2.0, 0.5], [2.0, 0.4])
-    assert decision.branch == Branch.SLOWED and decision.state.mode == Mode.DRIVE
-    np.testing.assert_allclose(decision.command, [0.5, 0.1])  # a quarter of both
+    assert decision.branch == Branch.SLOWED_TIGHTER and decision.state.mode == Mode.DRIVE
+    np.testing.assert_allclose(decision.command, [0.5, 0.4])
+    # ... or scaled with the speed (the same arc).
+    same_arc = SafetyConfig(slow_down_keeps_turn_rate=False)
+    decision = _decide(_wall_scan(0.6), [2.0, 0.5], [2.0, 0.4], config=same_arc)
+    assert decision.branch == Branch.SLOWED
+    np.testing.assert_allclose(decision.command, [0.5, 0.1])
 
 
 def test_recoveries_turn_arc_and_back_up():
@@ -428,3 +436,21 @@ def test_costmap_cells_behind_the_lidar_stop_a_back_up():
     ahead.mark_occupied(np.array([[1.0, 0.0]]))
     dut.GetInputPort("costmap").FixValue(context, ahead)
     assert _step(dut, context).command[0] < 0.0
+
+
+def test_a_robot_wedged_in_its_planning_margin_escapes_with_its_true_footprint():
+    # Recorded on tuning world 4 (shipped jackal-2.0, escape off): braked to rest 2 cm from
+    # a cylinder, costmap cells at the planning box's rear corner. Every recovery sweeps the
+    # 0.508 x 0.430 m box into an obstacle point; the true 0.458 x 0.416 m box can turn.
+    recorded = np.load(Path(__file__).parent / "data" / "wedge_tuning_world_4.npz")
+    points = recorded["obstacle_points_B"].astype(float)
+    goal_B = recorded["goal_B"]
+    no_escape = SafetyConfig(escape_with_collision_footprint=False)
+    # f_theta stands still (its command in the recording was unsafe at every speed).
+    stuck = _decide(points, goal_B, [0.0, 0.0], X_WB=recorded["X_WB"], config=no_escape)
+    assert stuck.branch == Branch.STOP
+    decision = _decide(points, goal_B, [0.0, 0.0], X_WB=recorded["X_WB"])
+    assert decision.branch == Branch.ESCAPE
+    # The goal is to the right: the escape turns right, in place.
+    np.testing.assert_allclose(decision.command, [0.0, -1.5])
+    assert decision.state.mode == Mode.FACE_GOAL

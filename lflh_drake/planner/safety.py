@@ -41,12 +41,14 @@ class Branch(IntEnum):
 
     NETWORK = 0  # f_theta's command as is
     SLOWED = 1  # f_theta's command scaled down, v and omega alike: the same arc, slower
-    PATH_TRACKING = 2  # pure pursuit of the global path
-    TURN = 3  # turning in place toward the local goal
-    ARC_TURN = 4  # turning toward the local goal on a short arc, backward or forward
-    BACK_UP = 5
-    STOP = 6  # nothing was safe
-    NO_PATH = 7  # no global path yet
+    SLOWED_TIGHTER = 2  # f_theta's turn rate at a fraction of its speed: a tighter arc
+    PATH_TRACKING = 3  # pure pursuit of the global path
+    TURN = 4  # turning in place toward the local goal
+    ARC_TURN = 5  # turning toward the local goal on a short arc, backward or forward
+    BACK_UP = 6
+    ESCAPE = 7  # a recovery that is safe only for the true collision footprint
+    STOP = 8  # nothing was safe
+    NO_PATH = 9  # no global path yet
 
     @property
     def label(self) -> str:
@@ -101,8 +103,13 @@ class SafetyConfig:
     # m added to each side of the (already conservative) footprint; BARN's narrowest
     # gaps leave ~0.45 m, so more padding would stop the robot at every one of them.
     padding: float = 0.0
-    # Before recovering, the proposed command is tried at these fractions of its speed.
+    # Before recovering, the proposed command is tried at these fractions of its speed ...
     slow_down_factors: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1)
+    # ... keeping its turn rate (a tighter arc, Branch.SLOWED_TIGHTER) or scaling it too
+    # (the same arc, Branch.SLOWED). Measured on the tuning worlds (shipped jackal-2.0):
+    # the same arc stopped the robot wedged between cylinders in 7 of 96 worlds; turning
+    # harder while slowing steers clear of the cylinder that made the command unsafe.
+    slow_down_keeps_turn_rate: bool = True
     recovery_turn_rate: float = 1.5  # rad/s when turning in place
     backup_speed: float = -0.2  # m/s
     backup_distance: float = 0.25  # m reversed before the robot turns to the goal again
@@ -132,6 +139,11 @@ class SafetyConfig:
     goal_sight_half_width: float | None = 0.1
     # Check turns and back-ups also against costmap cells behind the LiDAR's view.
     costmap_behind_lidar: bool = True
+    # When no recovery keeps the planning footprint clear, try them with the robot's true
+    # collision footprint before stopping. Costmap cells are cell centres, up to half a
+    # cell off the surface, and a robot braked to rest a few cm from a cylinder could
+    # otherwise never move again (tuning worlds 4 and 85 with the shipped jackal-2.0).
+    escape_with_collision_footprint: bool = True
 
     def __post_init__(self) -> None:
         positive = ("horizon", "step", "max_pose_travel", "max_pose_rotation")
@@ -189,6 +201,7 @@ DEPLOYMENT_PRESETS: dict[str, SafetyConfig] = {
         standstill_turn_rate=0.0,
         goal_sight_half_width=None,
         costmap_behind_lidar=False,
+        escape_with_collision_footprint=False,
     ),
     "full": SafetyConfig(),
 }
@@ -338,10 +351,12 @@ def commands_are_safe(
     scan_points_B: np.ndarray,
     config: SafetyConfig = SafetyConfig(),  # noqa: B008
     robot: JackalConfig = JACKAL,
+    footprint: tuple[float, float] | None = None,
 ) -> np.ndarray:
     """(K,) whether each held command, rolled forward from the current (v, omega) over
-    its :func:`check_horizons`, keeps the padded footprint clear of every scan point at
-    :func:`checked_pose_count` poses."""
+    its :func:`check_horizons`, keeps the padded footprint (default the robot's planning
+    footprint) clear of every scan point at :func:`checked_pose_count` poses."""
+    footprint = robot.footprint if footprint is None else footprint
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
     horizons = check_horizons(commands, config)
     num_poses = checked_pose_count(commands, velocity, horizons, config)
@@ -349,11 +364,11 @@ def commands_are_safe(
     states = held_command_rollout(start, commands, horizons, num_poses, robot)
     poses = states[..., :3].reshape(-1, 3)
     # Only points the footprint can reach matter; the rest cost time at every pose.
-    reach = np.max(np.hypot(poses[:, 0], poses[:, 1])) + np.hypot(*robot.footprint) / 2.0
+    reach = np.max(np.hypot(poses[:, 0], poses[:, 1])) + np.hypot(*footprint) / 2.0
     points = scan_points_B[
         np.hypot(scan_points_B[:, 0], scan_points_B[:, 1]) <= reach + config.padding
     ]
-    hits = contains_points(points, poses, robot.footprint, config.padding)
+    hits = contains_points(points, poses, footprint, config.padding)
     return ~hits.reshape(len(commands), num_poses).any(axis=1)
 
 
@@ -405,16 +420,18 @@ def decide(
     """The deployment logic around f_theta, as a small state machine.
 
     - ``check`` off: f_theta's command (``propose()``), always.
-    - ``DRIVE``: f_theta's command, tried at ``slow_down_factors`` of its speed and turn
-      rate; the first that passes the safety check is sent (a command that stands still
-      counts as none). If none does, pure pursuit of ``tracking_goal_B`` (a path point
-      close ahead) at ``tracking_speeds``; if that is not safe either, the robot turns to
-      face the local goal or, already facing it, backs up.
+    - ``DRIVE``: f_theta's command, tried at ``slow_down_factors`` of its speed (and turn
+      rate, unless ``slow_down_keeps_turn_rate``); the first that passes the safety check
+      is sent (a command that stands still counts as none). If none does, pure pursuit of
+      ``tracking_goal_B`` (a path point close ahead) at ``tracking_speeds``; if that is not
+      safe either, the robot turns to face the local goal or, already facing it, backs up.
     - ``FACE_GOAL`` (also entered when the goal's bearing exceeds ``turn_in_place_above``
       and left below ``turn_in_place_until``): turn in place toward the goal, or where
       that is unsafe on a short arc backward or forward; if none is safe, back up.
     - ``BACK_UP``: reverse at ``backup_speed`` until ``backup_distance`` from where it
       began, then face the goal. If reversing is unsafe, turn if that is safe, else stop.
+    - Before stopping (``escape_with_collision_footprint``): the recoveries again, checked
+      against the true collision footprint only.
 
     With ``commit_recoveries`` a recovery lasts until done: a one-step back-up or turn
     frees nothing, and f_theta, asked again at once, steers straight back into the
@@ -448,8 +465,10 @@ def decide(
             abs(proposed[1]) < config.standstill_turn_rate
         ):
             factors = factors[:0]
-        candidates = proposed[None, :] * factors[:, None]
-        branches = [Branch.NETWORK if f == 1.0 else Branch.SLOWED for f in factors]
+        turn_factors = np.ones_like(factors) if config.slow_down_keeps_turn_rate else factors
+        candidates = np.stack([proposed[0] * factors, proposed[1] * turn_factors], axis=1)
+        slowed = Branch.SLOWED_TIGHTER if config.slow_down_keeps_turn_rate else Branch.SLOWED
+        branches = [Branch.NETWORK if f == 1.0 else slowed for f in factors]
         if tracking_goal_B is not None and config.tracking_speeds:
             speeds = np.asarray(config.tracking_speeds, dtype=float)
             candidates = np.vstack([candidates, pure_pursuit(tracking_goal_B, speeds)])
@@ -482,4 +501,15 @@ def decide(
         return Decision(backup, Branch.BACK_UP, after(Mode.BACK_UP))
     if turns_safe[0] and not facing:
         return Decision(turn, Branch.TURN, after(Mode.FACE_GOAL))
+    if config.escape_with_collision_footprint:
+        # Facing the goal, backing up frees the way ahead; otherwise turn toward it.
+        escapes = [backup, *turns] if facing else [*turns, backup]
+        modes = [Mode.BACK_UP, *[Mode.FACE_GOAL] * len(turns)]
+        modes = modes if facing else [*modes[1:], Mode.BACK_UP]
+        ok = commands_are_safe(
+            np.vstack(escapes), velocity, scan_points_B, config, robot, robot.collision_footprint
+        )
+        for command, next_mode, passing in zip(escapes, modes, ok, strict=True):
+            if passing:
+                return Decision(command, Branch.ESCAPE, after(next_mode))
     return Decision(np.zeros(2), Branch.STOP, after(Mode.DRIVE))
