@@ -81,6 +81,14 @@ def min_disc_distance(
     return float(disc_distances(X_WB, footprint, centers[candidates], radii[candidates]).min())
 
 
+def points_inside(
+    points_B: np.ndarray, footprint: tuple[float, float], padding: float = 0.0
+) -> np.ndarray:
+    """(M,) whether each point (M, 2), in B, lies in the padded box at B (boundary in)."""
+    half = _half_extents(footprint, padding)
+    return np.all(np.abs(np.asarray(points_B, dtype=float).reshape(-1, 2)) <= half, axis=1)
+
+
 def contains_points(
     points_B0: np.ndarray,
     poses_B0: np.ndarray,

@@ -10,7 +10,7 @@ import torch
 from pydrake.systems.analysis import Simulator
 
 from lflh_drake.dynamics import held_command_rollout
-from lflh_drake.footprint import contains_points
+from lflh_drake.footprint import contains_points, points_inside
 from lflh_drake.navigation.costmap import OccupancyGrid
 from lflh_drake.planner.local_goal import local_goal_on_path
 from lflh_drake.planner.model import PlannerNetwork
@@ -197,6 +197,7 @@ def test_denser_check_catches_what_sparse_poses_miss():
     dense = held_command_rollout(start, command, horizon, 2000)[0, :, :3]
     xs, ys = np.meshgrid(np.linspace(-0.6, 0.6, 121), np.linspace(-0.6, 0.6, 121))
     grid = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    grid = grid[~points_inside(grid, JACKAL.footprint)]  # obstacles start outside the box
     # Swept by the footprint shrunk 5 mm: between two poses 3 deg apart the box's corner
     # (0.33 m from B) cuts a chord that strays under 0.5 mm from its arc.
     swept = np.array(
@@ -438,19 +439,49 @@ def test_costmap_cells_behind_the_lidar_stop_a_back_up():
     assert _step(dut, context).command[0] < 0.0
 
 
-def test_a_robot_wedged_in_its_planning_margin_escapes_with_its_true_footprint():
-    # Recorded on tuning world 4 (shipped jackal-2.0, escape off): braked to rest 2 cm from
-    # a cylinder, costmap cells at the planning box's rear corner. Every recovery sweeps the
-    # 0.508 x 0.430 m box into an obstacle point; the true 0.458 x 0.416 m box can turn.
+def _square_of_walls(half_size: float) -> np.ndarray:
+    """Points on a square of walls ``half_size`` (m) from B on every side."""
+    side = np.linspace(-half_size, half_size, 81)
+    edge = np.full_like(side, half_size)
+    return np.vstack(
+        [np.column_stack(p) for p in ((edge, side), (-edge, side), (side, edge), (side, -edge))]
+    )
+
+
+def test_points_inside_the_footprint_now_are_margin_or_map_artefacts():
+    ahead = np.array([[0.24, 0.0]])  # in the planning box's 2.5 cm margin ahead
+    # Checked against the true box: driving on hits it within 1.1 cm, backing up is free.
+    assert not command_is_safe(np.array([0.5, 0.0]), np.zeros(2), ahead)
+    assert command_is_safe(np.array([-0.2, 0.0]), np.zeros(2), ahead)
+    # Inside the true box too: not an obstacle the robot can meet (it would be touching
+    # it already), e.g. a costmap cell centre half a cell off a cylinder's surface.
+    artefact = np.array([[0.1, 0.05]])
+    assert command_is_safe(np.array([0.5, 0.0]), np.zeros(2), artefact)
+
+
+def test_a_recorded_wedge_is_freed_by_checking_margin_points_against_the_true_box():
+    # Recorded on tuning world 4 (shipped jackal-2.0) before points in the footprint's
+    # margin were told apart: braked to rest 2 cm from a cylinder, costmap cells at the
+    # planning box's rear corner, the robot stood still for the rest of the run.
     recorded = np.load(Path(__file__).parent / "data" / "wedge_tuning_world_4.npz")
     points = recorded["obstacle_points_B"].astype(float)
-    goal_B = recorded["goal_B"]
-    no_escape = SafetyConfig(escape_with_collision_footprint=False)
+    inside = points_inside(points, JACKAL.footprint)
+    assert inside.any()
     # f_theta stands still (its command in the recording was unsafe at every speed).
-    stuck = _decide(points, goal_B, [0.0, 0.0], X_WB=recorded["X_WB"], config=no_escape)
-    assert stuck.branch == Branch.STOP
-    decision = _decide(points, goal_B, [0.0, 0.0], X_WB=recorded["X_WB"])
+    decision = _decide(points, recorded["goal_B"], [0.0, 0.0], X_WB=recorded["X_WB"])
+    assert decision.branch == Branch.TURN
+    np.testing.assert_allclose(decision.command, [0.0, -1.5])  # toward the goal, right
+    stuck = _decide(points[~inside], recorded["goal_B"], [0.0, 0.0], X_WB=recorded["X_WB"])
+    assert stuck.branch != Branch.STOP  # the margin points were what held it
+
+
+def test_a_robot_boxed_in_its_planning_margin_escapes_with_its_true_footprint():
+    # Walls 0.32 m away on every side: outside both boxes, but the planning box's corners
+    # (0.333 m from B) sweep into them when it turns, the true box's (0.309 m) do not.
+    walls = _square_of_walls(0.32)
+    decision = _decide(walls, [1.0, 0.5], [0.0, 0.0])
     assert decision.branch == Branch.ESCAPE
-    # The goal is to the right: the escape turns right, in place.
-    np.testing.assert_allclose(decision.command, [0.0, -1.5])
+    np.testing.assert_allclose(decision.command, [0.0, 1.5])
     assert decision.state.mode == Mode.FACE_GOAL
+    no_escape = SafetyConfig(escape_with_collision_footprint=False)
+    assert _decide(walls, [1.0, 0.5], [0.0, 0.0], config=no_escape).branch == Branch.STOP

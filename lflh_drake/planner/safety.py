@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from lflh_drake.dynamics import held_command_rollout
-from lflh_drake.footprint import contains_points, to_body_frame
+from lflh_drake.footprint import contains_points, points_inside, to_body_frame
 from lflh_drake.planner.local_goal import LOCAL_GOAL_DISTANCE
 from lflh_drake.robots import JACKAL, JackalConfig
 
@@ -368,7 +368,15 @@ def commands_are_safe(
     points = scan_points_B[
         np.hypot(scan_points_B[:, 0], scan_points_B[:, 1]) <= reach + config.padding
     ]
-    hits = contains_points(points, poses, footprint, config.padding)
+    # A point already inside the checked box is either in its margin (checked against the
+    # true collision box instead) or inside that too: a costmap cell centre, up to half a
+    # cell off a cylinder the robot does not touch (else the run had ended), which would
+    # otherwise make every command unsafe and the robot stand still for good.
+    inside_now = points_inside(points, footprint, config.padding)
+    margin_points = points[inside_now & ~points_inside(points, robot.collision_footprint)]
+    hits = contains_points(points[~inside_now], poses, footprint, config.padding)
+    if len(margin_points):
+        hits |= contains_points(margin_points, poses, robot.collision_footprint)
     return ~hits.reshape(len(commands), num_poses).any(axis=1)
 
 
