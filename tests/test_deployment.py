@@ -120,12 +120,15 @@ def test_pure_pursuit_by_hand():
 def test_local_goal_on_path_in_body_frame():
     path = np.stack([np.zeros(31), np.linspace(0.0, 3.0, 31)], axis=1)  # along +y
     goal = local_goal_on_path(path, np.array([0.0, 0.5, np.pi / 2]), 1.5)
-    np.testing.assert_allclose(goal, [1.6, 0.0], atol=1e-9)  # first point beyond 1.5 m
+    np.testing.assert_allclose(goal, [1.5, 0.0], atol=1e-9)  # 1.5 m along: y = 2.0
+    # 0.3 m off the path: 0.3 m to it, then 1.2 m along it (to y = 1.2 + 0.5).
+    goal = local_goal_on_path(path, np.array([0.3, 0.5, np.pi / 2]), 1.5)
+    np.testing.assert_allclose(goal, [1.2, 0.3], atol=1e-9)
 
 
 def test_training_and_deployment_share_the_local_goal():
     # Synthesis takes the goal of a plan (robot at its start, in its own frame) from the
-    # same function deployment uses; a curved plan shows it is not arc length.
+    # same function deployment uses; a curved plan shows the distance is along the path.
     from lflh_drake.synthesis import plan_local_goal
 
     angles = np.linspace(0.0, np.pi / 2, 101)
@@ -133,27 +136,28 @@ def test_training_and_deployment_share_the_local_goal():
     plan[:, 0], plan[:, 1] = np.sin(angles), 1.0 - np.cos(angles)  # a quarter circle, r 1
     expected = local_goal_on_path(plan[:, :2], np.zeros(3), 1.2)
     np.testing.assert_allclose(plan_local_goal(plan, 1.2), expected)
-    assert np.hypot(*expected) > 1.2  # chord past 1.2 m, well beyond 1.2 m of arc
+    # 1.2 m of arc on a circle of radius 1: the chord is 2 sin(0.6), not 1.2 m.
+    np.testing.assert_allclose(np.hypot(*expected), 2 * np.sin(0.6), atol=0.02)
 
 
 def test_local_goal_hidden_behind_an_obstacle_is_pulled_back_into_sight():
-    # The path runs 1 m ahead, then turns left; the goal 1.5 m away is at (1, 1.12).
+    # The path runs 1 m ahead, then turns left; the goal 1.7 m along it is at (1, 0.7).
     ahead = np.stack([np.linspace(0.0, 1.0, 11), np.zeros(11)], axis=1)
     left = np.stack([np.ones(15), np.linspace(0.1, 1.5, 15)], axis=1)
     path = np.vstack([ahead, left])
     X_WB = np.zeros(3)
-    np.testing.assert_allclose(local_goal_on_path(path, X_WB, 1.5), [1.0, 1.2], atol=1e-9)
+    np.testing.assert_allclose(local_goal_on_path(path, X_WB, 1.7), [1.0, 0.7], atol=1e-9)
     # Hit points near (0.6, 0.5) block the lines to (1, 0.6) and beyond (the point
     # (0.62, 0.45) is 0.067 m off the line to (1, 0.6)); the line to (1, 0.5) passes
     # 0.125 m from it, outside the 0.1 m half width.
     points = np.array([[0.6, 0.5], [0.62, 0.45], [0.58, 0.55]])
-    goal = local_goal_on_path(path, X_WB, 1.5, points, sight_half_width=0.1)
+    goal = local_goal_on_path(path, X_WB, 1.7, points, sight_half_width=0.1)
     np.testing.assert_allclose(goal, [1.0, 0.5], atol=1e-9)
     # Without a sight width (training's goal) nothing is pulled back.
-    np.testing.assert_allclose(local_goal_on_path(path, X_WB, 1.5, points), [1.0, 1.2])
+    np.testing.assert_allclose(local_goal_on_path(path, X_WB, 1.7, points), [1.0, 0.7])
     # A wall across the path at x = 0.25: the farthest point before it.
     wall = np.stack([np.full(50, 0.25), np.linspace(-1.0, 1.0, 50)], axis=1)
-    np.testing.assert_allclose(local_goal_on_path(path, X_WB, 1.5, wall, 0.1), [0.2, 0.0])
+    np.testing.assert_allclose(local_goal_on_path(path, X_WB, 1.7, wall, 0.1), [0.2, 0.0])
 
 
 # --------------------------------------------------------------------------- the check

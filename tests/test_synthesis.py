@@ -22,9 +22,9 @@ def _straight_plan(speed=1.0):
 def test_local_goal_is_the_first_point_far_enough_along_the_plan():
     plan = _straight_plan(1.0)  # 0.02 m per sample
     goal = plan_local_goal(plan, 1.5)
-    first_beyond = np.flatnonzero(np.hypot(plan[:, 0], plan[:, 1]) > 1.5)[0]
-    np.testing.assert_allclose(goal, plan[first_beyond, :2])
-    assert 1.5 < goal[0] <= 1.52 + 1e-9 and goal[1] == 0.0
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(plan[:, :2], axis=0).T))])
+    np.testing.assert_allclose(goal, plan[np.flatnonzero(arc >= 1.5)[0], :2])
+    assert 1.5 - 1e-9 <= goal[0] <= 1.52 + 1e-9 and goal[1] == 0.0
     np.testing.assert_allclose(plan_local_goal(plan, 10.0), plan[-1, :2])
 
 

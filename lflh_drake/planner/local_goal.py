@@ -2,7 +2,11 @@
 
 Synthesis takes it from each recorded plan (the plan is the path, the robot at its start)
 and deployment from the global path, so the network sees at run time the goal it was
-trained with. The authors' code: the first path point more than 1.5 m from the robot.
+trained with: the first path point 1.5 m or more along the path. Measured on the tuning
+worlds (``lflh pipeline --max-speed 2.0``, full deployment): a planner trained on goals
+1.5 m along its plans succeeded in 96 of 96 worlds with score 0.477 and 9.7 s; trained
+on the first point more than 1.5 m away in a straight line (the authors' deployment
+rule), in 87 with 0.308 and 20.4 s.
 """
 
 from __future__ import annotations
@@ -21,21 +25,24 @@ def local_goal_on_path(
     scan_points_B: np.ndarray | None = None,
     sight_half_width: float | None = None,
 ) -> np.ndarray:
-    """(2,) the local goal in the body frame B: the first path point, counted from the one
-    nearest the robot, more than ``lookahead`` (m) from the robot (else the path's last).
+    """(2,) the local goal in the body frame B: the first path point at least
+    ``lookahead`` (m) along the path from the robot (else the path's last). Along the path
+    means the straight line from the robot to its nearest path point, then the path.
 
     With ``scan_points_B`` and a ``sight_half_width`` (m), a goal hidden behind obstacles
     is pulled back along the path to the farthest point up to it that the robot sees in
     a straight line: no hit point lies within ``sight_half_width`` of the segment to it.
-    Where the path bends around a cylinder, the first point past ``lookahead`` is often
-    behind it. Without them (the default, and what training uses) nothing is pulled back.
+    Where the path bends around a cylinder, the point ``lookahead`` ahead is often behind
+    it. Without them (the default, and what training uses) nothing is pulled back.
     """
     path_W = np.asarray(path_W, dtype=float)[:, :2]
     X_WB = np.asarray(X_WB, dtype=float)
     distances = np.linalg.norm(path_W - X_WB[:2], axis=1)
     # Start from the path point nearest the robot so points behind it are skipped.
     nearest = int(np.argmin(distances))
-    beyond = np.nonzero(distances[nearest:] > lookahead)[0]
+    steps = np.linalg.norm(np.diff(path_W[nearest:], axis=0), axis=1)
+    along = distances[nearest] + np.concatenate([[0.0], np.cumsum(steps)])
+    beyond = np.nonzero(along >= lookahead)[0]
     last = nearest + beyond[0] if beyond.size else len(path_W) - 1
     goals_B = to_body_frame(path_W[nearest : last + 1], X_WB)
     if scan_points_B is None or sight_half_width is None or len(scan_points_B) == 0:
