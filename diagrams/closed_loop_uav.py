@@ -45,6 +45,7 @@ from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from lflh_drake.diagrams.uav_collection import PlannerFactory, PlannerWiring, ego_planner
 from lflh_drake.forests import Forest, resolve_forest
+from lflh_drake.io import replay_meshcat
 from lflh_drake.metrics import success_weighted_path_length
 from lflh_drake.robots import QUADROTOR, QuadrotorConfig
 from lflh_drake.systems.goal_sequence import GoalSequence
@@ -304,7 +305,7 @@ def _replay_meshcat() -> Meshcat:
     """One Meshcat per process, reused between trials (each holds a port)."""
     global _REPLAY_MESHCAT
     if _REPLAY_MESHCAT is None:
-        _REPLAY_MESHCAT = Meshcat()
+        _REPLAY_MESHCAT = replay_meshcat()
     return _REPLAY_MESHCAT
 
 

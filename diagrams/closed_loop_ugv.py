@@ -53,6 +53,7 @@ from pydrake.systems.framework import Context, Diagram, DiagramBuilder, System
 from pydrake.systems.primitives import LogVectorOutput, RandomSource, VectorLogSink, ZeroOrderHold
 
 from lflh_drake.geometry import Obstacles2D
+from lflh_drake.io import replay_meshcat
 from lflh_drake.metrics import barn_score, path_length
 from lflh_drake.navigation_monitors import EpisodeMonitor, EpisodeOutcome
 from lflh_drake.planner.safety import (
@@ -407,7 +408,7 @@ def _get_replay_meshcat() -> Meshcat:
     """One Meshcat per process, reused between runs (each holds a port)."""
     global _REPLAY_MESHCAT
     if _REPLAY_MESHCAT is None:
-        _REPLAY_MESHCAT = Meshcat()
+        _REPLAY_MESHCAT = replay_meshcat()
     return _REPLAY_MESHCAT
 
 

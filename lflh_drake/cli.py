@@ -32,9 +32,9 @@ def _collect(args: argparse.Namespace) -> int:
     out = Path(args.out)
     meshcat = None
     if args.record:
-        from pydrake.geometry import Meshcat
+        from lflh_drake.io import replay_meshcat
 
-        meshcat = Meshcat()
+        meshcat = replay_meshcat()
     started = time.perf_counter()
     dataset = run_collection(settings, progress=not args.quiet, meshcat=meshcat)
     wall_time = time.perf_counter() - started

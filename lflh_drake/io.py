@@ -91,3 +91,20 @@ def load_torch_artefact(
     if not isinstance(payload, dict) or payload.get("format") != expected_format:
         raise error(f"{path}: not an lflh {kind} (expected format {expected_format})")
     return payload
+
+
+def replay_meshcat():
+    """A Meshcat made for self-contained HTML replays (``StaticHtml``), without Drake's
+    "Meshcat listening at http://..." line: that server dies with the process, so the
+    address would only mislead; commands print where the HTML went instead."""
+    import logging
+
+    from pydrake.geometry import Meshcat
+
+    logger = logging.getLogger("drake")
+    level = logger.level
+    logger.setLevel(max(level, logging.WARNING))
+    try:
+        return Meshcat()
+    finally:
+        logger.setLevel(level)

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lflh_drake.forests.forest import RING_SEGMENTS, Forest
-from lflh_drake.io import atomic_savefig, atomic_write_text
+from lflh_drake.io import atomic_savefig, atomic_write_text, replay_meshcat
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -154,9 +154,8 @@ def add_forest_to_meshcat(meshcat: Meshcat, forest: Forest, prefix: str = "fores
 def save_forest_html(forest: Forest, path: str | os.PathLike) -> Path:
     """A self-contained Meshcat page of ``forest`` (``Meshcat.StaticHtml``); needs
     ``DRAKE_ALLOW_NETWORK`` to allow meshcat (a local server only)."""
-    from pydrake.geometry import Meshcat
 
-    meshcat = Meshcat()
+    meshcat = replay_meshcat()
     add_forest_to_meshcat(meshcat, forest)
     atomic_write_text(path, meshcat.StaticHtml())
     return Path(path)
