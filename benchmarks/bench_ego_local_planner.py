@@ -3,9 +3,12 @@
 A body flies the planner's own reference perfectly (position and velocity of the plan,
 yaw toward the flight direction 1 s ahead, as Ego-Planner's trajectory server) through a
 forest of the ``lflh`` preset (40 x 40 m, 400 pillars, 400 rings) to random goals 20 m
-apart, seeing it with the 640 x 480 depth camera: every frame (30 Hz, or ``--fusion-hz``)
-is fused (hits at stride 4, free space at stride 8) and the trajectory checked; the
-planner replans at 10 Hz. Times are CPU times of this thread (the machine is shared).
+apart, seeing it with the 640 x 480 depth camera rendered at the pixels the map reads
+(``EGO_CAMERA``: every 4th row and column, 160 x 120 rays): every frame (30 Hz, or
+``--fusion-hz``) is fused (hits from every rendered pixel, free space from every 4th)
+and the trajectory checked; the planner (``ego_planner_config()``, as it flies in the
+closed loop) replans at 10 Hz. ``bench_uav_closed_loop.py`` times the whole loop.
+Times are CPU times of this thread (the machine is shared).
 Reported: time per simulated second by component (rendering is the camera's, not the
 planner's), then per call: fusion of one frame (hits, free space, update), inflating the
 whole window from scratch, A* around a colliding segment, one pair solve, one replan, and
@@ -25,11 +28,11 @@ import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from lflh_drake.depth_rendering import render_depth
+from lflh_drake.diagrams.uav_collection import EGO_CAMERA, ego_planner_config
 from lflh_drake.forests import distance_to_obstacles, generate_forest, random_free_point
-from lflh_drake.navigation.ego_local_planner import EgoLocalPlanner, EgoLocalPlannerConfig
+from lflh_drake.navigation.ego_local_planner import EgoLocalPlanner
 from lflh_drake.navigation.ego_replan import EgoReplanFsm, PlannerMode
 from lflh_drake.navigation.voxel_map import CameraIntrinsics
-from lflh_drake.robots import DepthCameraConfig
 
 
 def _minimum(function, repeats: int = 20) -> float:  # noqa: ANN001
@@ -44,9 +47,9 @@ def _minimum(function, repeats: int = 20) -> float:  # noqa: ANN001
 def fly(seconds: float, seed: int, fusion_hz: float = 30.0) -> dict:
     forest = generate_forest("lflh", seed)
     obstacles = forest.obstacles
-    camera = DepthCameraConfig()
+    camera = EGO_CAMERA
     intrinsics = CameraIntrinsics.of(camera)
-    config = EgoLocalPlannerConfig()
+    config = ego_planner_config()
     planner = EgoLocalPlanner(config)
     # The one-time CasADi builds, apart from the flight: one Function per n in use.
     build_started = time.thread_time()
@@ -132,7 +135,7 @@ def main() -> None:
     )
     print(f"\n{'component':<36}{'ms per simulated s':>20}{'calls per s':>14}")
     rows = [
-        (f"fusion ({args.fusion_hz:g} Hz, 640x480, stride 4/8)", times.fusion, times.fusions),
+        (f"fusion ({args.fusion_hz:g} Hz, 160x120 of 640x480)", times.fusion, times.fusions),
         (f"trajectory check ({args.fusion_hz:g} Hz)", times.check, times.checks),
         ("replanning (10 Hz + on collision)", times.replan, times.replans),
     ]
@@ -150,11 +153,11 @@ def main() -> None:
     missed = voxel_map._missed_voxels(depth, R, p, intrinsics)[0]
     per_call = [
         (
-            "fusion, hits (stride 4)",
+            "fusion, hits (every rendered pixel)",
             _minimum(lambda: voxel_map._hit_voxels(depth, R, p, intrinsics)),
         ),
         (
-            "fusion, free space (stride 8)",
+            "fusion, free space (every 4th)",
             _minimum(lambda: voxel_map._missed_voxels(depth, R, p, intrinsics)),
         ),
         ("fusion, log-odds update", _minimum(lambda: voxel_map._update(hits, missed, 0, 0))),

@@ -8,8 +8,8 @@ time, i.e. at most 45 s per simulated minute. Rows:
   obstacle-blind stand-in planner (goals, collision monitor, restarts, no planning);
 - ``ego / Ego-Planner, blank camera``: Ego-Planner in the loop on depth images that see
   nothing (its map stays empty, so this is its planning floor, without fusion);
-- ``ego / Ego-Planner``: the real ``--policy ego`` (Ego-Planner on its depth camera),
-  where this installation has the camera system.
+- ``ego / Ego-Planner``: the real ``--policy ego``: Ego-Planner on its depth camera
+  (the 640 x 480 camera at every 4th pixel, 30 Hz), each frame fused at its capture pose.
 
 Usage: ``python benchmarks/bench_uav_collect.py [--minutes 1.0] [--seed 0]``
 """

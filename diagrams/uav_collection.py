@@ -55,6 +55,7 @@ from lflh_drake.forests import Forest, distance_to_obstacles, random_free_point,
 from lflh_drake.navigation.ego_local_planner import EgoLocalPlannerConfig
 from lflh_drake.navigation.voxel_map import VoxelMapConfig
 from lflh_drake.robots import QUADROTOR, DepthCameraConfig, QuadrotorConfig
+from lflh_drake.systems.depth_camera import DepthCamera
 from lflh_drake.systems.ego_planner_system import EgoPlannerSystem
 from lflh_drake.systems.quadrotor import QuadrotorHandles, add_quadrotor
 from lflh_drake.systems.random_flight_exploration import RandomFlightExploration
@@ -67,9 +68,14 @@ from lflh_drake.uav.goals import GoalConfig
 
 # Open space: the random policy starts here, at rest, facing +x.
 OPEN_SPACE_START = (0.0, 0.0, 1.5)
-# Ego-Planner's map samples every 4th pixel of its 640 x 480 camera: render that field of
-# view at that resolution (5 ms a frame in the record forest instead of ~40).
-EGO_CAMERA = DepthCameraConfig.preset("160x120")
+# Ego-Planner's mapping reads every 4th pixel of its 640 x 480 camera in each direction
+# (field notes sec. 10: pixel spacing 0.05 m at 5 m, half a voxel): render exactly those
+# 160 x 120 rays of the 640 x 480 camera's geometry (DepthCameraConfig.strided) and fuse
+# every one of them.
+EGO_CAMERA = DepthCameraConfig().strided(4)
+# The SE(3) controller's tracking error on Ego-Planner's plans (m, with room to spare:
+# 1.5 cm at most in the tuning flights), covered by the map's inflation with the body.
+TRACKING_MARGIN = 0.05
 # The collision monitor checks the obstacles within this horizontal radius (m) of a
 # centre and takes a new centre once the body is half of it away.
 _MONITOR_RADIUS = 6.0
@@ -102,41 +108,65 @@ def straight_line_planner(wiring: PlannerWiring) -> OutputPort:
     return planner.GetOutputPort("reference")
 
 
+def ego_planner_config(quadrotor: QuadrotorConfig = QUADROTOR) -> EgoLocalPlannerConfig:
+    """Ego-Planner as it flies here: its defaults but for three choices.
+
+    - **Inflation** ``quadrotor.collision_radius + TRACKING_MARGIN`` (0.25 m, 3 voxels).
+      A point outside the inflated map lies at least ``inflation_voxels * resolution``
+      from every mapped surface point, so an accepted plan keeps the whole body sphere
+      clear as flown. Ego-Planner's 0.099 m (one voxel) suits its smaller drone and a
+      harness that called a collision only when >= 500 depth pixels of the central
+      60 x 60 read under 0.25 m; here the 0.2 m sphere is checked against the true
+      geometry, and with 0.099 m it grazed (0.17-0.24 m from obstacles' surfaces).
+    - **Speed limit on the norm** (``feasibility_norm="speed"``): Ego-Planner bounds
+      each axis, which let it fly 2.4-2.5 m/s on diagonals; the issue's v_max is 2.0 m/s,
+      the speed the collected data claim.
+    - **Pixels**: the image is :data:`EGO_CAMERA` (already every 4th pixel), so hits come
+      from every pixel; free space from every 4th of those, as misses only clear voxels
+      that a hit set (noise-free depth sets none falsely) and they erode thin ring tubes.
+    """
+    return EgoLocalPlannerConfig(
+        max_velocity=quadrotor.max_velocity,
+        max_acceleration=quadrotor.max_acceleration,
+        feasibility_norm="speed",
+        voxel_map=VoxelMapConfig(
+            stride=1, free_stride=4, inflation=quadrotor.collision_radius + TRACKING_MARGIN
+        ),
+    )
+
+
 def add_ego_planner(
-    wiring: PlannerWiring, depth_image: OutputPort, camera: DepthCameraConfig = EGO_CAMERA
+    wiring: PlannerWiring,
+    depth_image: OutputPort,
+    camera: DepthCameraConfig = EGO_CAMERA,
+    camera_pose: OutputPort | None = None,
+    config: EgoLocalPlannerConfig | None = None,
 ) -> OutputPort:
     """An :class:`EgoPlannerSystem` fed by ``depth_image`` (an abstract (H, W) float32
-    image of ``camera``), flying within the quadrotor's limits."""
-    config = EgoLocalPlannerConfig(
-        max_velocity=wiring.quadrotor.max_velocity,
-        max_acceleration=wiring.quadrotor.max_acceleration,
-        voxel_map=VoxelMapConfig(stride=1, free_stride=2),
-    )
+    image of ``camera``) taken from ``camera_pose`` (an abstract X_WC; None: from the
+    current state), with ``config`` (default :func:`ego_planner_config` of the
+    quadrotor)."""
+    config = ego_planner_config(wiring.quadrotor) if config is None else config
     planner = wiring.builder.AddNamedSystem(
         "ego_planner", EgoPlannerSystem(camera, config, seed=wiring.seed)
     )
     wiring.builder.Connect(depth_image, planner.GetInputPort("depth_image"))
+    if camera_pose is not None:
+        wiring.builder.Connect(camera_pose, planner.GetInputPort("X_WC"))
     wiring.builder.Connect(wiring.state, planner.GetInputPort("state"))
     wiring.builder.Connect(wiring.goal, planner.GetInputPort("goal"))
     return planner.GetOutputPort("reference")
 
 
 def ego_planner(wiring: PlannerWiring) -> OutputPort:
-    """Ego-Planner on its own depth camera (:data:`EGO_CAMERA`) in the forest.
-
-    Raises ValueError while the depth camera system (``systems/depth_camera.py``) is
-    missing from this installation.
-    """
-    try:
-        from lflh_drake.systems.depth_camera import DepthCamera  # noqa: F401
-    except ImportError as error:
-        raise ValueError(
-            f"--planner ego needs the depth camera as a Drake system ({error}); use "
-            "--planner straight-line for the obstacle-blind stand-in"
-        ) from None
-    raise ValueError(
-        "the depth camera is not wired into diagrams/uav_collection.ego_planner yet: feed "
-        "DepthCamera (state -> depth_image of EGO_CAMERA) to add_ego_planner"
+    """Ego-Planner on its own depth camera (:data:`EGO_CAMERA`, rendering the forest at
+    30 Hz): each frame is fused at the camera pose it was taken from."""
+    camera = wiring.builder.AddNamedSystem(
+        "depth_camera", DepthCamera(EGO_CAMERA, wiring.forest.obstacles, seed=wiring.seed)
+    )
+    wiring.builder.Connect(wiring.state, camera.GetInputPort("state"))
+    return add_ego_planner(
+        wiring, camera.GetOutputPort("depth_image"), EGO_CAMERA, camera.GetOutputPort("X_WC")
     )
 
 

@@ -60,6 +60,7 @@ class EgoPlannerSystem(LeafSystem):
         name: EgoPlannerSystem
         input_ports:
         - depth_image
+        - X_WC (optional)
         - state
         - goal
         output_ports:
@@ -69,8 +70,13 @@ class EgoPlannerSystem(LeafSystem):
 
     Input ports:
         depth_image: (abstract) an (height, width) float32 np.ndarray, depth along the
-            camera's optical axis (m), 0 where nothing returned, taken at the current
-            body pose (a renderer fed by ``state``).
+            camera's optical axis (m), 0 where nothing returned.
+        X_WC: (abstract ``RigidTransform``) the camera pose in W when ``depth_image`` was
+            taken (a :class:`~lflh_drake.systems.depth_camera.DepthCamera`'s ``X_WC``).
+            A camera holds each frame for a period (and a frame fused at a camera tick
+            is the one before it: 7 cm old at 2 m/s), so fusing it at the current body
+            pose would smear the map. Unconnected: the frame is taken to be from the
+            current ``state`` with the mounting X_BC (a renderer fed by ``state``).
         state: QuadrotorPlant's 12-state: x y z (m), roll pitch yaw (rad), their time
             derivatives (m/s, rad/s). Position and velocity are the odometry.
         goal: (3,) the global goal in W (m); a change starts a new flight to it.
@@ -123,6 +129,9 @@ class EgoPlannerSystem(LeafSystem):
         self._depth_port = self.DeclareAbstractInputPort(
             "depth_image",
             AbstractValue.Make(np.zeros((self._camera.height, self._camera.width), np.float32)),
+        )
+        self._camera_pose_port = self.DeclareAbstractInputPort(
+            "X_WC", AbstractValue.Make(RigidTransform())
         )
         self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
         self._goal_port = self.DeclareVectorInputPort("goal", 3)
@@ -191,9 +200,12 @@ class EgoPlannerSystem(LeafSystem):
     def _fuse(self, context: Context, state: State) -> None:
         fsm = self._memory(context, state)
         position, velocity, rpy = self._odometry(context)
-        X_WC = RigidTransform(RollPitchYaw(rpy), position).multiply(self._X_BC).GetAsMatrix4()
+        if self._camera_pose_port.HasValue(context):
+            X_WC = self._camera_pose_port.Eval(context)
+        else:
+            X_WC = RigidTransform(RollPitchYaw(rpy), position).multiply(self._X_BC)
         depth = self._depth_port.Eval(context)
-        fsm.fuse(depth, X_WC, self._camera, context.get_time(), position, velocity)
+        fsm.fuse(depth, X_WC.GetAsMatrix4(), self._camera, context.get_time(), position, velocity)
 
     def _replan(self, context: Context, state: State) -> None:
         fsm = self._memory(context, state)

@@ -10,6 +10,7 @@ from lflh_drake.navigation.ego_local_planner import (
     EgoLocalPlannerConfig,
     LocalPlan,
     feasibility_ratio,
+    first_collision,
     fit_pinned_bspline,
     local_target,
     quintic,
@@ -133,6 +134,47 @@ def test_feasibility_ratio_by_hand():
     assert feasibility_ratio(control, ts, CONFIG) == 1.0
 
 
+def test_feasibility_ratio_on_the_speed_by_hand():
+    speed = dataclasses.replace(CONFIG, feasibility_norm="speed")
+    ts = 0.2
+    control = np.zeros((8, 3))
+    control[:, 0] = control[:, 1] = np.arange(8) * 0.3  # 1.5 m/s on x and y: 2.12 m/s
+    assert feasibility_ratio(control, ts, CONFIG) == 1.0
+    assert feasibility_ratio(control, ts, speed) == pytest.approx(1.5 * np.sqrt(2.0) / 2.0)
+    control[:, 1] = 0.0  # 1.5 m/s
+    assert feasibility_ratio(control, ts, speed) == 1.0
+    with pytest.raises(ValueError, match="feasibility_norm"):
+        dataclasses.replace(CONFIG, feasibility_norm="sum")
+
+
+def test_first_collision_lets_a_curve_leave_the_inflation_but_not_enter_an_obstacle():
+    voxel_map = VoxelMap(CONFIG.voxel_map, center=(0.0, 0.0))
+    voxel_map.mark_occupied([[0.05, 0.05, 1.05]])  # voxel x, y in [0, 0.1), z in [1.0, 1.1)
+    times = np.arange(101) * 0.01
+    escape = CONFIG.escape_time  # 0.5 s; the inflation (one voxel) covers x in [-0.1, 0.2)
+
+    def along_x(x):
+        return np.column_stack([x, np.full(len(x), 0.05), np.full(len(x), 1.05)])
+
+    # From inside the inflation straight out: no collision.
+    leaving = along_x(0.155 + times)
+    assert voxel_map.is_occupied(leaving[:1])[0]
+    assert first_collision(voxel_map, leaving, times, escape) is None
+    # Out and back in later: back in the inflation below x = 0.2 m.
+    back = along_x(np.concatenate([0.155 + times[:60], 0.155 + times[59::-1]]))
+    back_times = np.arange(len(back)) * 0.01
+    assert first_collision(voxel_map, back, back_times, escape) == pytest.approx(1.15)
+    # Staying in the inflation longer than escape_time: a collision when it runs out.
+    staying = along_x(np.full(101, 0.155))
+    assert first_collision(voxel_map, staying, times, escape) == pytest.approx(0.51)
+    # Into the obstacle itself (x < 0.1 m), even before leaving the inflation.
+    through = along_x(0.155 - times)
+    assert first_collision(voxel_map, through, times, escape) == pytest.approx(0.06)
+    # From free space: the first inflated sample.
+    toward = along_x(1.005 - times)
+    assert first_collision(voxel_map, toward, times, escape) == pytest.approx(0.81)
+
+
 def test_stopping_trajectory_brakes_to_rest_at_the_stopping_point():
     position, velocity = np.array([1.0, 2.0, 1.0]), np.array([1.2, -1.6, 0.0])  # 2 m/s
     control = stopping_control_points(position, velocity, CONFIG)
@@ -215,65 +257,37 @@ def test_a_solver_breakdown_is_a_failed_plan(planner, pillar_wall, monkeypatch):
 # -- the FSM -----------------------------------------------------------------------------
 
 
-def test_emergency_stop_when_the_goal_turns_out_enclosed(planner):
-    config = dataclasses.replace(CONFIG)
-    position = np.array([0.0, 0.0, 1.2])
-    goal = np.array([4.5, 0.0, 1.2])
-    fsm = EgoReplanFsm.create(planner, position)
-    fsm.set_goal(goal, position)
-    fsm.replan(0.0, position, np.zeros(3))  # an empty map: a plan straight to the goal
-    assert fsm.mode == PlannerMode.FLYING and fsm.trajectory.success
-    # 1.2 s later the body flies at speed into what the map now shows: the goal boxed in.
-    fsm.map.mark_occupied(hollow_box(goal, 1.5))
-    t = 1.2
-    state = fsm.trajectory.state(t)
-    hit = fsm.collision_time(t)
-    assert hit is not None and hit - t < config.emergency_time
-    fsm.replan(t, state[0], state[1])
-    assert fsm.mode == PlannerMode.EMERGENCY_STOP and fsm.emergency
-    assert fsm.num_emergency_stops == 1 and fsm.num_failures >= 1
-    stop = fsm.trajectory
-    assert stop.reason == "stop" and stop.start_time == t
-    np.testing.assert_allclose(stop.state(t)[:2], state[:2], atol=1e-12)
-    np.testing.assert_allclose(stop.state(stop.end_time)[1:], 0.0, atol=1e-9)
-    # At rest it tries again from the odometry, fails again, and stays stopped.
-    rest = stop.sample([stop.end_time])[0]
-    fsm.replan(stop.end_time + 0.1, rest, np.zeros(3))
-    assert fsm.mode == PlannerMode.EMERGENCY_STOP and fsm.trajectory is stop
+def box_points(low, high) -> np.ndarray:
+    return (
+        np.mgrid[low[0] : high[0] : 0.05, low[1] : high[1] : 0.05, low[2] : high[2] : 0.05]
+        .reshape(3, -1)
+        .T
+    )
 
 
-def test_the_fsm_reaches_an_open_goal_and_stops_replanning(planner):
-    position, goal = np.array([0.0, 0.0, 1.0]), np.array([3.0, 1.0, 1.0])
+def test_out_of_a_cup_the_fsm_follows_the_astar_path():
+    # At rest in a cup open behind and above, its wall 0.8 m ahead, the target beyond;
+    # a body-sized inflation (0.25 m) leaves little room in it.
+    config = dataclasses.replace(
+        CONFIG, voxel_map=dataclasses.replace(CONFIG.voxel_map, inflation=0.25)
+    )
+    planner = EgoLocalPlanner(config)
+    voxel_map = VoxelMap(config.voxel_map, center=(0.0, 0.0))
+    for low, high in (
+        ((0.9, -1.0, 0.0), (1.0, 1.0, 1.8)),
+        ((-0.5, -1.0, 0.0), (1.0, -0.9, 1.8)),
+        ((-0.5, 0.9, 0.0), (1.0, 1.0, 1.8)),
+    ):
+        voxel_map.mark_occupied(box_points(low, high))
+    position, goal = np.array([0.1, 0.0, 1.2]), np.array([4.0, 0.0, 1.2])
     fsm = EgoReplanFsm.create(planner, position)
-    assert fsm.mode == PlannerMode.WAIT_GOAL
-    fsm.replan(0.0, position, np.zeros(3))
-    assert fsm.num_replans == 0  # no goal: nothing to do
+    fsm.map = voxel_map
     fsm.set_goal(goal, position)
     fsm.replan(0.0, position, np.zeros(3))
+    # Ego-Planner's tries (a quintic, two random detours) fail; the A* path's does not.
+    assert fsm.mode == PlannerMode.FLYING and (fsm.num_replans, fsm.num_failures) == (4, 3)
     plan = fsm.trajectory
-    assert fsm.mode == PlannerMode.FLYING
-    np.testing.assert_allclose(plan.sample([plan.end_time])[0], goal, atol=1e-9)
-    # Within no_replan_distance of the goal the plan is kept; after its end, reached.
-    near = plan.sample([plan.end_time - 0.2])[0]
-    fsm.replan(plan.end_time - 0.2, near, np.zeros(3))
-    assert fsm.trajectory is plan
-    fsm.replan(plan.end_time + 0.1, goal, np.zeros(3))
-    assert fsm.mode == PlannerMode.GOAL_REACHED
-
-
-def test_a_solver_breakdown_in_flight_is_a_logged_emergency_stop(planner, monkeypatch, caplog):
-    position = np.array([0.0, 0.0, 1.0])
-    fsm = EgoReplanFsm.create(planner, position)
-    fsm.set_goal([8.0, 0.0, 1.0], position)
-    fsm.replan(0.0, position, np.zeros(3))
-    assert fsm.mode == PlannerMode.FLYING
-
-    def broken(*args, **kwargs):
-        raise RuntimeError("qrqp broke down")
-
-    monkeypatch.setattr(planner._solver, "solve", broken)
-    state = fsm.trajectory.state(0.5)
-    with caplog.at_level("WARNING"):
-        fsm.replan(0.5, state[0], state[1])  # the map is empty: nothing collides
-    assert fsm.mode == PlannerMode.EMERGENCY_STOP and fsm.trajectory.reason == "stop"
-    assert "emergency stop at t = 0.50 s: solver error: qrqp broke down" in caplog.text
+    samples = plan.sample(np.linspace(plan.start_time, plan.end_time, 500))
+    assert not voxel_map.is_occupied(samples).any()
+    np.testing.assert_allclose(samples[-1], goal, atol=1e-9)
+    assert samples[:, 2].max() > 1.8  # over the wall

@@ -85,7 +85,8 @@ class PillarCamera(LeafSystem):
 
 def test_ports():
     dut = EgoPlannerSystem(CAMERA, CONFIG)
-    assert [dut.get_input_port(i).get_name() for i in range(3)] == ["depth_image", "state", "goal"]
+    names = [dut.get_input_port(i).get_name() for i in range(4)]
+    assert names == ["depth_image", "X_WC", "state", "goal"]
     assert dut.GetInputPort("state").size() == 12 and dut.GetInputPort("goal").size() == 3
     names = [dut.get_output_port(i).get_name() for i in range(3)]
     assert names == ["reference", "emergency_stop", "status"]

@@ -64,6 +64,9 @@ class EgoLocalPlannerConfig:
     control_point_distance: float = 0.4  # ctrl_pt_dist; knot span = it / v_max * 1.2
     planning_horizon: float = 7.5  # planning_horizon: the local target's distance
     feasibility_tolerance: float = 0.05  # limits may be exceeded by this fraction
+    # "axis": each coordinate of velocity and acceleration within its limit, as Ego-
+    # Planner's code (a diagonal then flies up to sqrt(3) v_max); "speed": their norms.
+    feasibility_norm: str = "axis"
     checked_fraction: float = 2.0 / 3.0  # of a plan's duration checked against the map
     max_rebounds: int = 20
     max_restarts: int = 3
@@ -71,6 +74,9 @@ class EgoLocalPlannerConfig:
     pair_slots: int = 4  # pairs kept per control point (the newest)
     astar_max_expansions: int = 5000  # ~35 ms; a 1.5-3 m detour takes < 1000
     emergency_time: float = 1.0  # s: a collision this close with no new plan stops
+    # s: a curve that starts inside the inflation may take this long to leave it (not
+    # Ego-Planner's: see first_collision)
+    escape_time: float = 0.5
     no_replan_distance: float = 1.0  # thresh_no_replan: no replans this close to the goal
     replan_period: float = 0.1  # s, 10 Hz
     stop_speed: float = 0.1  # m/s: below it an emergency stop is over
@@ -86,6 +92,7 @@ class EgoLocalPlannerConfig:
             "control_point_distance",
             "planning_horizon",
             "emergency_time",
+            "escape_time",
             "replan_period",
             "stop_speed",
             "solver_tolerance",
@@ -97,6 +104,11 @@ class EgoLocalPlannerConfig:
         for name in ("collision_weight", "feasibility_weight", "feasibility_tolerance"):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"EgoLocalPlannerConfig.{name} must be >= 0")
+        if self.feasibility_norm not in ("axis", "speed"):
+            raise ValueError(
+                "EgoLocalPlannerConfig.feasibility_norm must be 'axis' or 'speed', got "
+                f"{self.feasibility_norm!r}"
+            )
         if not 0.0 < self.checked_fraction <= 1.0:
             raise ValueError("EgoLocalPlannerConfig.checked_fraction must be in (0, 1]")
         for name in ("max_rebounds", "max_restarts", "max_reallocations", "no_replan_distance"):
@@ -118,8 +130,7 @@ class EgoLocalPlannerConfig:
         return self.max_velocity**2 / (2.0 * self.max_acceleration)
 
     def problem_config(self) -> EgoPlannerConfig:
-        """The decoder's problem settings with this planner's weights and limits (3D,
-        per-axis feasibility as Ego-Planner)."""
+        """The decoder's problem settings with this planner's weights and limits (3D)."""
         return EgoPlannerConfig(
             dim=3,
             smoothness_weight=self.smoothness_weight,
@@ -128,7 +139,7 @@ class EgoLocalPlannerConfig:
             clearance=self.clearance,
             max_velocity=self.max_velocity,
             max_acceleration=self.max_acceleration,
-            feasibility_norm="axis",
+            feasibility_norm=self.feasibility_norm,
             tolerance=self.solver_tolerance,
             num_threads=1,
         )
@@ -334,13 +345,18 @@ def resample_by_arc_length(polyline: np.ndarray, spacing: float) -> np.ndarray:
 def feasibility_ratio(
     control_points: np.ndarray, knot_span: float, config: EgoLocalPlannerConfig
 ) -> float:
-    """Ego-Planner's checkFeasibility: max(|v| / v_max, sqrt(|a| / a_max)) over the axes of
-    the velocity and acceleration control points, when either exceeds its limit by more
-    than ``feasibility_tolerance``; 1.0 (feasible) otherwise."""
+    """Ego-Planner's checkFeasibility: max(|v| / v_max, sqrt(|a| / a_max)) over the
+    velocity and acceleration control points (each axis, or their norms with
+    ``feasibility_norm`` "speed"), when either exceeds its limit by more than
+    ``feasibility_tolerance``; 1.0 (feasible) otherwise."""
     velocity = np.diff(control_points, axis=0) / knot_span
     acceleration = np.diff(control_points, n=2, axis=0) / knot_span**2
-    v = float(np.abs(velocity).max())
-    a = float(np.abs(acceleration).max())
+    if config.feasibility_norm == "speed":
+        v = float(np.linalg.norm(velocity, axis=1).max())
+        a = float(np.linalg.norm(acceleration, axis=1).max())
+    else:
+        v = float(np.abs(velocity).max())
+        a = float(np.abs(acceleration).max())
     slack = 1.0 + config.feasibility_tolerance
     if v <= config.max_velocity * slack + 1e-4 and a <= config.max_acceleration * slack + 1e-4:
         return 1.0
@@ -370,6 +386,35 @@ def stopping_control_points(
     start = np.stack([position, velocity, braking])
     end = np.stack([stop, np.zeros(3), np.zeros(3)])
     return fit_pinned_bspline(samples, knot_span, start, end)
+
+
+def first_collision(
+    voxel_map: VoxelMap, points: np.ndarray, times: np.ndarray, escape_time: float
+) -> float | None:
+    """Time of the first sample of a curve (points (T, 3) at ascending times (T,)) that
+    counts as a collision on the inflated map, or None.
+
+    A curve that starts inside the inflation may leave it: its leading inflated samples
+    do not count while none lies in an obstacle itself (raw occupancy) and they end
+    within ``escape_time`` of the start. The map grows around a body that flew close to
+    an obstacle it saw late, and without this every plan from there is refused (Ego-
+    Planner's small inflation rarely puts the body inside it; a body-sized one does).
+    """
+    inflated = voxel_map.is_occupied(points)
+    if not inflated.any():
+        return None
+    if inflated[0]:
+        outside = np.flatnonzero(~inflated)
+        lead = int(outside[0]) if outside.size else len(inflated)
+        raw = np.flatnonzero(voxel_map.is_occupied(points[:lead], inflated=False))
+        late = np.flatnonzero(times[:lead] - times[0] > escape_time)
+        blocked = [int(a[0]) for a in (raw, late) if a.size]
+        if blocked:
+            return float(times[min(blocked)])
+        inflated = inflated[lead:]
+        times = times[lead:]
+    hit = np.flatnonzero(inflated)
+    return None if hit.size == 0 else float(times[hit[0]])
 
 
 # -- the planner -------------------------------------------------------------------------
@@ -451,6 +496,7 @@ class EgoLocalPlanner:
         previous: LocalPlan | None = None,
         time: float = 0.0,
         waypoint: np.ndarray | None = None,
+        guide: np.ndarray | None = None,
     ) -> tuple[np.ndarray, float]:
         """Initial control points (n, 3) and knot span (s).
 
@@ -458,11 +504,18 @@ class EgoLocalPlanner:
         ``waypoint`` if given, Ego-Planner's random detour after failures) over
         Ego-Planner's transfer time, sampled every knot span (shortened so that a sample
         falls on the end). With ``previous``: its rest from ``time`` plus a quintic to
-        the target, resampled by arc length.
+        the target, resampled by arc length. With ``guide`` (a free polyline (M, 3)
+        from near the start to near the target, an A* path) instead: that polyline,
+        resampled every half control point distance, so that the curve keeps to it
+        around corners (and flies it slowly until the optimiser straightens it).
         """
         config = self._config
         ts = config.knot_span
         end_state = np.stack([target, target_velocity, np.zeros(3)])
+        if guide is not None:
+            polyline = np.vstack([start_state[0], guide, target])
+            spacing = 0.5 * config.control_point_distance
+            return self._fit_polyline(polyline, start_state, end_state, spacing), ts
         if previous is None:
             distance = float(np.linalg.norm(target - start_state[0]))
             duration = max(transfer_time(distance, config), ts)
@@ -493,29 +546,41 @@ class EgoLocalPlanner:
             bridge_times = np.arange(ts, bridge_time, ts)
             pieces.append(quintic(last_state, end_state, bridge_time, bridge_times))
         polyline = np.vstack([*pieces, target[None, :]])
-        spacing = config.control_point_distance * 1.5
+        spacing = config.control_point_distance
+        return self._fit_polyline(polyline, start_state, end_state, spacing), ts
+
+    def _fit_polyline(
+        self,
+        polyline: np.ndarray,
+        start_state: np.ndarray,
+        end_state: np.ndarray,
+        spacing: float,
+    ) -> np.ndarray:
+        """Control points through ``polyline`` resampled every ``spacing`` (m; less where
+        that gives too few samples), one knot span apart."""
+        spacing *= 1.5
         samples = polyline[:1]
         while samples.shape[0] < _MIN_SAMPLES and spacing > 1e-3:
             spacing /= 1.5
             samples = resample_by_arc_length(polyline, spacing)
         if samples.shape[0] < _MIN_SAMPLES:
             raise _PlanFailure("start at the target")
-        return fit_pinned_bspline(samples, ts, start_state, end_state), ts
+        return fit_pinned_bspline(samples, self._config.knot_span, start_state, end_state)
 
     # -- collisions and pairs ------------------------------------------------------------
 
     def _curve_collision_time(
         self, voxel_map: VoxelMap, control: np.ndarray, ts: float
     ) -> float | None:
-        """Local time (s) of the first inflated-occupied point over the checked fraction."""
+        """Local time (s) of the first colliding point over the checked fraction
+        (:func:`first_collision`)."""
         n = control.shape[0]
         duration = (n - 3) * ts
         length = float(np.linalg.norm(np.diff(control, axis=0), axis=1).sum())
         count = max(int(np.ceil(length / (0.5 * voxel_map.resolution))), 2)
         times = np.linspace(0.0, duration * self._config.checked_fraction, count)
         points = bspline.sample_matrix(times, n, ts) @ control
-        hit = np.flatnonzero(voxel_map.is_occupied(points))
-        return None if hit.size == 0 else float(times[hit[0]])
+        return first_collision(voxel_map, points, times, self._config.escape_time)
 
     def _colliding_segments(
         self, voxel_map: VoxelMap, control: np.ndarray
@@ -689,9 +754,11 @@ class EgoLocalPlanner:
         time: float,
         previous: LocalPlan | None = None,
         waypoint: ArrayLike | None = None,
+        guide: ArrayLike | None = None,
     ) -> LocalPlan:
         """One replan from ``start_state`` (3, 3) [p, v, a] at absolute ``time`` to the
-        local target; see the module docstring. Never raises for a failed plan: the
+        local target; see the module docstring (and :meth:`initial_control_points` for
+        ``previous``, ``waypoint`` and ``guide``). Never raises for a failed plan: the
         result has ``success`` False and a ``reason`` (its curve is the last attempt)."""
         started = _time.thread_time()
         config = self._config
@@ -699,6 +766,7 @@ class EgoLocalPlanner:
         target = np.asarray(target, dtype=np.float64).reshape(3)
         target_velocity = np.asarray(target_velocity, dtype=np.float64).reshape(3)
         waypoint = None if waypoint is None else np.asarray(waypoint, dtype=np.float64).reshape(3)
+        guide = None if guide is None else np.asarray(guide, dtype=np.float64).reshape(-1, 3)
         stats = dict.fromkeys(
             ("solves", "rebounds", "restarts", "reallocations", "astar_calls", "astar_failures"), 0
         )
@@ -711,7 +779,7 @@ class EgoLocalPlanner:
 
         try:
             control, ts = self.initial_control_points(
-                start_state, target, target_velocity, previous, time, waypoint
+                start_state, target, target_velocity, previous, time, waypoint, guide
             )
         except _PlanFailure as failure:
             control = stopping_control_points(start_state[0], start_state[1], config)

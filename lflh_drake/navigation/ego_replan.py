@@ -29,10 +29,12 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import ArrayLike
 
+from lflh_drake.navigation.astar3d import astar_path
 from lflh_drake.navigation.ego_local_planner import (
     EgoLocalPlanner,
     EgoLocalPlannerConfig,
     LocalPlan,
+    first_collision,
     local_target,
     stopping_control_points,
 )
@@ -150,7 +152,9 @@ class EgoReplanFsm:
 
     def collision_time(self, time: float) -> float | None:
         """Absolute time of the first point of the trajectory from ``time`` to the end of
-        its checked fraction that lies in the inflated map, or None."""
+        its checked fraction that collides (:func:`~lflh_drake.navigation.
+        ego_local_planner.first_collision`: inside the inflated map, unless it is leaving
+        it), or None."""
         started = _time.thread_time()
         plan = self.trajectory
         end = plan.start_time + plan.duration * self.config.checked_fraction
@@ -159,8 +163,7 @@ class EgoReplanFsm:
             length = float(np.linalg.norm(np.diff(plan.control_points, axis=0), axis=1).sum())
             count = max(int(np.ceil(length / (0.5 * self.map.resolution))), 2)
             times = np.linspace(time, end, count)
-            hit = np.flatnonzero(self.map.is_occupied(plan.sample(times)))
-            result = None if hit.size == 0 else float(times[hit[0]])
+            result = first_collision(self.map, plan.sample(times), times, self.config.escape_time)
         self.times.check += _time.thread_time() - started
         self.times.checks += 1
         return result
@@ -201,21 +204,32 @@ class EgoReplanFsm:
     ) -> str:
         """Ego-Planner's sequence of tries; installs the first plan that succeeds.
 
+        The tries: from ``previous`` (if given), a fresh quintic, ``random_detours``
+        quintics through random detours, and last (not Ego-Planner's) the A* path to the
+        local target as the initial guess: from close in front of an obstacle, or out of
+        a pocket of the inflated map, a quintic's pairs cannot bend the curve enough.
         Returns "ok", "failed" (keep flying the current trajectory unless it collides
         soon), or "solver error" when a try broke down inside the solver (stop).
         """
         target, target_velocity = self._target(start_state[0])
-        tries: list[tuple[LocalPlan | None, np.ndarray | None]] = []
+        tries: list[dict] = []
         if previous is not None:
-            tries.append((previous, None))
-        tries.append((None, None))
+            tries.append(dict(previous=previous))
+        tries.append({})
         for _ in range(random_detours):
-            tries.append((None, self._random_waypoint(start_state[0], target)))
+            tries.append(dict(waypoint=self._random_waypoint(start_state[0], target)))
+        tries.append(dict(guide=None))  # the A* path, searched only if it comes to that
         started = _time.thread_time()
         outcome = "failed"
-        for base, waypoint in tries:
+        for options in tries:
+            if "guide" in options:
+                options["guide"] = astar_path(
+                    self.map, start_state[0], target, self.config.astar_max_expansions
+                )
+                if options["guide"] is None:
+                    continue
             plan = self.planner.plan(
-                self.map, start_state, target, target_velocity, time, base, waypoint
+                self.map, start_state, target, target_velocity, time, **options
             )
             self.num_replans += 1
             self.last_reason = plan.reason
