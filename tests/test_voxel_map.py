@@ -6,6 +6,7 @@ import itertools
 import numpy as np
 import pytest
 
+from lflh_drake.navigation import voxel_map
 from lflh_drake.navigation.voxel_map import CameraIntrinsics, VoxelMap, VoxelMapConfig
 
 CAMERA = CameraIntrinsics(width=64, height=48, fx=38.7, fy=38.7, cx=32.1, cy=24.3)
@@ -134,16 +135,26 @@ def test_inflation_is_the_cube_of_ceil_inflation_over_resolution(config):
     assert wide.config.inflation_voxels == 3 and wide.inflated[p:-p, p:-p, p:-p].sum() == 7**3
 
 
-def test_incremental_inflation_equals_dilation_from_scratch(config):
+@pytest.mark.parametrize("inflation", [0.099, 0.25])
+@pytest.mark.parametrize("scatter_limit", [0, 10**12])
+def test_incremental_inflation_equals_dilation_from_scratch(
+    config, inflation, scatter_limit, monkeypatch
+):
+    # Both ways of setting the cubes of voxels turned occupied (bounding-box dilation,
+    # voxel by voxel); the moving wall frees voxels behind it.
+    monkeypatch.setattr(voxel_map, "_SCATTER_LIMIT", scatter_limit)
+    config = dataclasses.replace(config, inflation=inflation)
     dut = VoxelMap(config, center=(0.0, 0.0))
     rng = np.random.default_rng(0)
     # Obstacles on both sides of the optical axis, some of them in the camera's way.
     dut.mark_occupied(rng.uniform([0.5, -1.0, 0.5], [4.0, 1.0, 1.6], (60, 3)))
+    freed = 0
     for distance in (2.95, 3.45, 2.45):
         for _ in range(4):
-            dut.insert_depth(wall_depth(distance), camera_pose(), CAMERA)
+            freed += dut.insert_depth(wall_depth(distance), camera_pose(), CAMERA).became_free
+    assert freed > 0
     b = dut.padding
-    expected = dilate_by_hand(dut.occupied, 1)
+    expected = dilate_by_hand(dut.occupied, config.inflation_voxels)
     np.testing.assert_array_equal(dut.inflated[b:-b, b:-b, b:-b], expected)
     assert expected.sum() > 27  # the wall and the surviving obstacles
 

@@ -36,6 +36,25 @@ from numpy.typing import ArrayLike
 
 # Free-space rays are sampled in this many groups of similar length.
 _FREE_SPACE_BUCKETS = 3
+# Voxels turned occupied set their inflation cubes voxel by voxel below this many
+# (voxel, neighbour) pairs, and by re-dilating their bounding box above it (the two cost
+# the same, ~0.6 ms, at about 600 voxels of a 3-voxel inflation spread over 5 m).
+_SCATTER_LIMIT = 200_000
+
+
+def _dilate(grid: np.ndarray, r: int) -> np.ndarray:
+    """``grid`` (3D bool) dilated by the cube of half width r voxels (separable OR of
+    shifted slices; nothing enters from beyond the edges)."""
+    dilated = grid.copy()
+    for axis in range(3):
+        source = dilated.copy()
+        for step in range(1, r + 1):
+            ahead = [slice(None)] * 3
+            behind = [slice(None)] * 3
+            ahead[axis], behind[axis] = slice(step, None), slice(None, -step)
+            dilated[tuple(ahead)] |= source[tuple(behind)]
+            dilated[tuple(behind)] |= source[tuple(ahead)]
+    return dilated
 
 
 def _log_odds(probability: float) -> float:
@@ -347,16 +366,7 @@ class VoxelMap:
 
     def _reinflate(self) -> None:
         """Inflated grid from scratch: a separable dilation by OR of shifted slices."""
-        inflated = self._occupied.copy()
-        for axis in range(3):
-            source = inflated.copy()
-            for step in range(1, self._config.inflation_voxels + 1):
-                ahead = [slice(None)] * 3
-                behind = [slice(None)] * 3
-                ahead[axis], behind[axis] = slice(step, None), slice(None, -step)
-                inflated[tuple(ahead)] |= source[tuple(behind)]
-                inflated[tuple(behind)] |= source[tuple(ahead)]
-        self._inflated = inflated | self._border
+        self._inflated = _dilate(self._occupied, self._config.inflation_voxels) | self._border
 
     # -- fusion --------------------------------------------------------------------------
 
@@ -509,17 +519,40 @@ class VoxelMap:
         )
 
     def _inflate_incrementally(self, became_occupied: np.ndarray, became_free: np.ndarray) -> None:
-        inflated = self._inflated.ravel()
-        offsets = self._neighbour_offsets
-        if became_occupied.size:
-            inflated[(became_occupied[:, None] + offsets).ravel()] = True
+        """Keep the inflated grid exact after the given voxels (flat indices) flipped.
+
+        A voxel turned occupied sets its cube (voxel by voxel, or by a dilation of the
+        flipped voxels' bounding box when there are many); around freed voxels the
+        inflation is re-derived from the occupancy over their bounding box (measured on
+        one core: 0.4 ms for 5 freed voxels spread over 5 m, where checking each
+        neighbour's own cube took 2 ms, and 20 times that for 60).
+        """
+        r = self._config.inflation_voxels
         if became_free.size:
-            # Neighbours of a freed voxel stay inflated only if another occupied voxel
-            # is within their cube.
-            candidates = np.unique((became_free[:, None] + offsets).ravel())
-            candidates = candidates[~self._border.ravel()[candidates]]  # the border stays
-            occupied = self._occupied.ravel()
-            inflated[candidates] = occupied[candidates[:, None] + offsets].any(axis=1)
+            self._redilate_box(became_free, r)
+        if became_occupied.size:
+            if became_occupied.size * self._neighbour_offsets.size < _SCATTER_LIMIT:
+                inflated = self._inflated.ravel()
+                inflated[(became_occupied[:, None] + self._neighbour_offsets).ravel()] = True
+            else:
+                self._redilate_box(became_occupied, r)
+
+    def _redilate_box(self, flat: np.ndarray, r: int) -> None:
+        """Re-derive the inflated grid over the bounding box of voxels ``flat`` widened by
+        r, from the occupancy widened by 2 r (clipped to the arrays)."""
+        index = np.stack(np.unravel_index(flat, self._padded_shape))
+        shape = np.array(self._padded_shape)
+        inner_low = np.maximum(index.min(axis=1) - r, 0)
+        inner_high = np.minimum(index.max(axis=1) + r + 1, shape)
+        outer_low = np.maximum(inner_low - r, 0)
+        outer_high = np.minimum(inner_high + r, shape)
+        outer = tuple(slice(a, b) for a, b in zip(outer_low, outer_high, strict=True))
+        inner = tuple(slice(a, b) for a, b in zip(inner_low, inner_high, strict=True))
+        within = tuple(
+            slice(a - o, b - o) for a, b, o in zip(inner_low, inner_high, outer_low, strict=True)
+        )
+        dilated = _dilate(self._occupied[outer], r)[within]
+        self._inflated[inner] = dilated | self._border[inner]
 
     def mark_occupied(self, points: ArrayLike) -> None:
         """Set the voxels holding ``points`` (N, 3) in W to the clamp ceiling (synthetic
