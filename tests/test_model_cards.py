@@ -225,7 +225,7 @@ def test_ship_round_trip_into_a_temporary_models_folder(trained, tmp_path, monke
 def test_a_hand_typed_card_cannot_be_shipped(tmp_path, monkeypatch, capsys, shipped_here):
     for suffix in (".pt", ".json"):
         shutil.copy(
-            resolve_model("jackal-2.0", "planner").with_suffix(suffix), tmp_path / f"l{suffix}"
+            resolve_model("jackal-1.0", "planner").with_suffix(suffix), tmp_path / f"l{suffix}"
         )
     monkeypatch.setenv(MODELS_DIR_ENV, str(tmp_path / "models"))
     argv = ["models", "ship", "--kind", "planner", "--from", str(tmp_path / "l.pt")]

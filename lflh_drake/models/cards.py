@@ -76,10 +76,8 @@ CARD_KEYS = (
 LEGACY_CARDS: tuple[tuple[str, str], ...] = (
     ("hallucinator", "jackal-0.4"),
     ("hallucinator", "jackal-1.0"),
-    ("hallucinator", "jackal-2.0"),
     ("planner", "jackal-0.4"),
     ("planner", "jackal-1.0"),
-    ("planner", "jackal-2.0"),
 )
 # What each legacy card records instead of the schema.
 LEGACY_CARD_KEYS = ("name", "kind", "data_command", "train_command")
