@@ -2,11 +2,9 @@
 
 Synthesis takes it from each recorded plan (the plan is the path, the robot at its start)
 and deployment from the global path, so the network sees at run time the goal it was
-trained with: the first path point 1.5 m or more along the path. On the tuning worlds
-(full deployment), a planner trained on these goals (``lflh pipeline --max-speed 2.0``,
-the shipped ``jackal-2.0``) succeeded in 96 of 96 worlds with BARN score 0.481 (9.7 s);
-the same pipeline trained on the first point more than 1.5 m away in a straight line
-(the authors' deployment rule) in 87 of 96 with 0.308 (20.4 s), driving slowly.
+trained with: the first path point 1.5 m or more along the path. (Trained instead on the
+first point more than 1.5 m away in a straight line, the pipeline's planner drove about
+half as fast on the tuning worlds; see the note of issue #8.)
 """
 
 from __future__ import annotations
