@@ -118,21 +118,31 @@ def dilate_by_hand(occupied: np.ndarray, radius: int) -> np.ndarray:
     return result
 
 
+def between_ground_and_ceiling(dut: VoxelMap, grid: np.ndarray | None = None) -> np.ndarray:
+    """The window's layers that the ground's and the ceiling's inflation leave alone, of
+    ``dut.inflated`` or of a window-sized ``grid``."""
+    r = dut.config.inflation_voxels
+    if grid is None:
+        b = dut.padding
+        grid = dut.inflated[b:-b, b:-b, b:-b]
+    return grid[:, :, r : grid.shape[2] - r]
+
+
 def test_inflation_is_the_cube_of_ceil_inflation_over_resolution(config):
     dut = VoxelMap(config, center=(0.0, 0.0))
     assert config.inflation_voxels == 1  # 0.099 m at 0.1 m: Ego-Planner's one voxel
     dut.mark_occupied([[1.05, 1.05, 1.05]])
     b = dut.padding
-    interior = dut.inflated[b:-b, b:-b, b:-b]
+    interior = between_ground_and_ceiling(dut)
     assert interior.sum() == 27
-    i, j, k = dut.voxel_indices([[1.05, 1.05, 1.05]])[0] - b
+    i, j, k = dut.voxel_indices([[1.05, 1.05, 1.05]])[0] - b - [0, 0, 1]
     assert interior[i - 1 : i + 2, j - 1 : j + 2, k - 1 : k + 2].all()
     # The border reads inflated (A* stays in the window), the padded arrays' outer layer.
     assert dut.inflated[0].all() and dut.inflated[:, :, -1].all()
     wide = VoxelMap(VoxelMapConfig(window_size=8.0, inflation=0.25), center=(0.0, 0.0))
     wide.mark_occupied([[1.05, 1.05, 1.05]])
-    p = wide.padding
-    assert wide.config.inflation_voxels == 3 and wide.inflated[p:-p, p:-p, p:-p].sum() == 7**3
+    assert wide.config.inflation_voxels == 3
+    assert between_ground_and_ceiling(wide).sum() == 7**3
 
 
 @pytest.mark.parametrize("inflation", [0.099, 0.25])
@@ -153,10 +163,24 @@ def test_incremental_inflation_equals_dilation_from_scratch(
         for _ in range(4):
             freed += dut.insert_depth(wall_depth(distance), camera_pose(), CAMERA).became_free
     assert freed > 0
-    b = dut.padding
     expected = dilate_by_hand(dut.occupied, config.inflation_voxels)
-    np.testing.assert_array_equal(dut.inflated[b:-b, b:-b, b:-b], expected)
+    np.testing.assert_array_equal(
+        between_ground_and_ceiling(dut), between_ground_and_ceiling(dut, expected)
+    )
     assert expected.sum() > 27  # the wall and the surviving obstacles
+
+
+def test_the_inflated_map_keeps_the_inflation_off_the_ground_and_the_ceiling(config):
+    config = dataclasses.replace(config, inflation=0.25)  # 3 voxels
+    dut = VoxelMap(config, center=(0.0, 0.0))
+    heights = np.array([-0.05, 0.0, 0.28, 0.30, 1.5, 2.58, 2.60, 2.85, 2.95])
+    points = np.column_stack([np.full(9, 0.55), np.full(9, -0.35), heights])
+    # Layers 0-2 (z < 0.29) and 26-28 (z >= 2.59) of [-0.01, 2.89) are blocked.
+    expected = [True, True, True, False, False, False, True, True, True]
+    np.testing.assert_array_equal(dut.is_occupied(points), expected)
+    raw = (heights < -0.01) | (heights >= 2.89)  # below the ground, at or over the ceiling
+    np.testing.assert_array_equal(dut.is_occupied(points, inflated=False), raw)
+    assert between_ground_and_ceiling(dut).sum() == 0
 
 
 def test_scrolling_keeps_what_stays_in_the_window(config):
@@ -170,8 +194,10 @@ def test_scrolling_keeps_what_stays_in_the_window(config):
     assert dut.is_occupied(kept + [0.1, 0.0, 0.0])[0]  # its inflation moved with it
     assert not dut.is_occupied(lost)[0]  # left the window: unknown, free
     assert dut.occupied.sum() == 1
-    b = dut.padding
-    np.testing.assert_array_equal(dut.inflated[b:-b, b:-b, b:-b], dilate_by_hand(dut.occupied, 1))
+    expected = dilate_by_hand(dut.occupied, 1)
+    np.testing.assert_array_equal(
+        between_ground_and_ceiling(dut), between_ground_and_ceiling(dut, expected)
+    )
 
 
 def test_queries_outside_the_window(config):

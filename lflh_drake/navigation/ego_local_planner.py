@@ -5,9 +5,10 @@
 1. **Initial trajectory** toward the local target: from rest or after a failure, a
    quintic from the start state to the target state sampled every knot span; while
    flying, the rest of the current trajectory plus a quintic to the new target,
-   resampled every ``control_point_distance`` of arc length. Then a cubic B-spline whose
-   first and last three control points are pinned by the start and end position,
-   velocity and acceleration, its interior fitted to the samples.
+   resampled every ``control_point_distance`` of arc length; after failures (not Ego-
+   Planner's), an A* path given as ``guide``. Then a cubic B-spline whose first and last
+   three control points are pinned by the start and end position, velocity and
+   acceleration, its interior fitted to the samples.
 2. **{p, v} pairs**: the control polygon is checked against the inflated map; around each
    colliding segment A* finds a free path, and each control point inside it gets a pair:
    v = unit direction from the point to where the plane through it, normal to the
@@ -20,11 +21,16 @@
    its first two thirds, as Ego-Planner), pairs are added for every colliding segment, lc
    doubles and it is solved again (up to ``max_restarts``).
 5. **Time re-allocation**: where a velocity or acceleration control point exceeds its
-   limit by more than ``feasibility_tolerance`` (per axis), the knot span is stretched by
+   limit by more than ``feasibility_tolerance``, the knot span is stretched by
    Ego-Planner's ratio max(v / v_max, sqrt(a / a_max)), the ends are re-pinned and the
    pair problem is solved again from the stretched curve; Ego-Planner refits the stretched
    curve with a fitness term instead. Repeated up to ``max_reallocations`` times, each
    result checked against the map like the first.
+
+Collisions are inflated voxels, except that a curve starting inside the inflation may
+leave it within ``escape_time`` without touching an obstacle (:func:`first_collision`;
+not Ego-Planner's, whose one-voxel inflation rarely puts the body inside it).
+Feasibility is per axis as Ego-Planner's code, or on the norms (``feasibility_norm``).
 
 A plan that cannot be made collision-free and feasible is a failure (``LocalPlan.success``
 False with a reason), never an exception; :func:`stopping_control_points` gives the

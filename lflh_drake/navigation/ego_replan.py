@@ -8,7 +8,8 @@ One :class:`EgoReplanFsm` flies one goal at a time on its own perception:
   than ``emergency_time`` ahead, an emergency stop.
 - :meth:`~EgoReplanFsm.replan` (10 Hz): a new plan from the current trajectory's state
   toward the local target (Ego-Planner's planFromCurrentTraj: from the trajectory, then a
-  fresh quintic, then a quintic through a random detour), or, for a new goal and after
+  fresh quintic, then a quintic through a random detour; then, our addition, the A* path
+  to the local target as the initial guess), or, for a new goal and after
   an emergency stop once the body is slower than ``stop_speed``, from the odometry.
   A failed replan keeps the current trajectory (unless it collides within
   ``emergency_time``); a breakdown inside the solver is a logged emergency stop, never an

@@ -24,7 +24,9 @@ ceiling; it scrolls by whole voxels when the robot is more than ``recenter_dista
 from its centre (what leaves the window is forgotten, as Ego-Planner clears outside its
 local range). Voxel (i, j, k) of the lattice covers [i res, (i + 1) res) x [j res, ..) x
 [z_min + k res, ..). Queries outside the window in x or y read unknown (free); below z_min
-or above z_max they read occupied.
+or above z_max they read occupied, and the inflated map also blocks the inflation's width
+above the ground and below the ceiling (the body must keep off them as off obstacles; our
+addition, for a body-sized inflation).
 """
 
 from __future__ import annotations
@@ -205,7 +207,8 @@ class VoxelMap:
 
     Arrays carry a border of ``inflation_voxels`` (at least 1) voxels around the window
     so that neighbourhoods need no bounds checks; the border is never occupied and reads
-    inflated (A* stays inside the window).
+    inflated (A* stays inside the window), and so do the ``inflation_voxels`` lowest and
+    highest layers of the window (the ground and the ceiling, inflated).
     """
 
     def __init__(
@@ -234,6 +237,11 @@ class VoxelMap:
         self._border = np.ones(padded, dtype=bool)
         p = self._pad
         self._border[p:-p, p:-p, p:-p] = False
+        # The ground and the ceiling are obstacles too: the inflated grid blocks the
+        # inflation's width of layers above the one and below the other.
+        r = config.inflation_voxels
+        self._border[:, :, : p + r] = True
+        self._border[:, :, padded[2] - p - r :] = True
         self._inflated = self._border.copy()
         r = config.inflation_voxels
         offsets = np.stack(
@@ -277,7 +285,8 @@ class VoxelMap:
     @property
     def inflated(self) -> np.ndarray:
         """(nx + 2 b, ny + 2 b, nz + 2 b) bool: occupied voxels dilated by the inflation
-        cube, border b = :attr:`padding` True. Read-only view; A* searches on it."""
+        cube, border b = :attr:`padding` True, and the inflation's width of layers over
+        the ground and under the ceiling. Read-only view; A* searches on it."""
         view = self._inflated.view()
         view.setflags(write=False)
         return view
