@@ -106,7 +106,7 @@ def main() -> int:
     print(f"\nLfLH {args.weights} on {worlds}, challenge protocol, one trial per world")
     print(
         f"{'row':<17} {'runs':>5} {'success':>8} {'collision':>9} {'timeout':>8} "
-        f"{'error':>6} {'time (s)':>13} {'score':>6} {'wall min':>8}  what changes"
+        f"{'error':>6} {'time (s)':>13} {'score':>6} {'wall min':>8}  what changes (wall: this call; resumed rows cost ~0)"
     )
     for row, description, s, wall in summaries:
         time_text = (
