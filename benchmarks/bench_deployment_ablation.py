@@ -104,9 +104,10 @@ def main() -> int:
 
     worlds = args.worlds + (f" {args.indices}" if args.indices else "")
     print(f"\nLfLH {args.weights} on {worlds}, challenge protocol, one trial per world")
+    print("(wall min: this call's; a row resumed from an earlier call costs ~0)")
     print(
         f"{'row':<17} {'runs':>5} {'success':>8} {'collision':>9} {'timeout':>8} "
-        f"{'error':>6} {'time (s)':>13} {'score':>6} {'wall min':>8}  what changes (wall: this call; resumed rows cost ~0)"
+        f"{'error':>6} {'time (s)':>13} {'score':>6} {'wall min':>8}  what changes"
     )
     for row, description, s, wall in summaries:
         time_text = (
