@@ -21,6 +21,7 @@ from pathlib import Path
 
 from lflh_drake.evaluation import add_deployment_arguments
 from lflh_drake.robots import FOOTPRINTS
+from lflh_drake.synthesis import add_synthesis_arguments
 
 
 def _stage(number: int, name: str, started: float) -> None:
@@ -34,6 +35,7 @@ def run_pipeline(args: argparse.Namespace) -> int:
     from lflh_drake.evaluation import evaluate
     from lflh_drake.hallucination.training import TrainingConfig, train_hallucinator
     from lflh_drake.planner.training import PlannerTrainingConfig, train_planner
+    from lflh_drake.synthesis import synthesis_config_from_args
 
     out = Path(args.out)
     started = time.perf_counter()
@@ -57,6 +59,7 @@ def run_pipeline(args: argparse.Namespace) -> int:
         plans_path,
         hallucinator,
         out / "training_set",
+        synthesis_config_from_args(args),
         workers=args.workers,
         seed=args.seed,
         progress=progress,
@@ -168,6 +171,7 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
         "--worlds", default="barn", help="'barn', 'tuning' or a world set .npz to evaluate on"
     )
     add_deployment_arguments(pipeline)
+    add_synthesis_arguments(pipeline)
     pipeline.add_argument("--workers", type=int, default=2)
     pipeline.add_argument("--seed", type=int, default=0)
     pipeline.add_argument("--quiet", action="store_true")

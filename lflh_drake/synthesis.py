@@ -5,6 +5,13 @@ gets ``random_obstacles`` extra obstacles whose distance to the plan grows with 
 velocity (centres within ``random_radius`` of the robot over +-135 deg, semi-axes
 U[0.2, 0.5] m, kept out of a sector ahead of length |v| x ``random_keep_out_time``, as in
 the authors' code); a set is dropped if any obstacle comes within ``clearance`` of p.
+
+Two filters measure "within": ``filter="centre"`` (the authors') takes the distance from
+p's centre line, ``filter="footprint"`` asks that no obstacle point lie in the robot's box
+(``footprint``) padded by the clearance at any pose of p: the robot fits with that margin.
+``random_clearance`` = (at rest, at ``random_clearance_speed``) lets the random obstacles
+come closer than ``clearance`` where p is slow (linear in |v_0|, held above that speed);
+None keeps ``clearance`` at every speed. :data:`SYNTHESIS_PRESETS` names the settings.
 The scan the robot would have seen at p's start is rendered with the LiDAR's own ray
 caster (``lflh_drake.geometry.scan_from_pose``).
 
@@ -29,10 +36,13 @@ key                 shape           meaning
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import argparse
+import math
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from lflh_drake.footprint import contains_points
 from lflh_drake.geometry import Obstacles2D, scan_from_pose, signed_distance_to_obstacles
 from lflh_drake.planner.local_goal import LOCAL_GOAL_DISTANCE, local_goal_on_path
 from lflh_drake.robots import JACKAL, JackalConfig, LidarConfig
@@ -50,7 +60,13 @@ class SynthesisConfig:
     random_keep_out_time: float = 1.0  # s: the sector ahead is |v| x this long
     random_keep_out_half_angle: float = np.deg2rad(60.0)  # rad
     random_attempts: int = 20
-    clearance: float = 0.5  # m
+    clearance: float = 0.5  # m, measured as ``filter`` says
+    filter: str = "centre"  # "centre": from the plan's centre line; "footprint": the box's
+    footprint: tuple[float, float] = JACKAL.footprint  # m (length, width), filter="footprint"
+    # m, the random obstacles' lower distance (at rest, at random_clearance_speed); None:
+    # ``clearance`` at every speed (the authors').
+    random_clearance: tuple[float, float] | None = None
+    random_clearance_speed: float = 2.0  # m/s
     range_max: float = 2.5  # m, scans rendered and clipped to this (authors: 2.5 m)
     goal_distance: float = LOCAL_GOAL_DISTANCE  # m (the deployment's local goal)
     # The plan sample taken as the first action (v_1, omega_1): 0.1 s ahead, a control
@@ -58,8 +74,152 @@ class SynthesisConfig:
     # 0.1 s gave success 0.6 / score 0.27 against 0.4 / 0.14 for 0.5 s ahead.
     action_index: int = 5
 
+    def __post_init__(self) -> None:
+        if self.filter not in FILTERS:
+            raise ValueError(
+                f"SynthesisConfig.filter must be one of {FILTERS}, got {self.filter!r}"
+            )
+        if not self.clearance >= 0.0:
+            raise ValueError(f"SynthesisConfig.clearance must be >= 0 m, got {self.clearance}")
+        if self.random_clearance is not None and (
+            len(self.random_clearance) != 2 or min(self.random_clearance) < 0.0
+        ):
+            raise ValueError(
+                "SynthesisConfig.random_clearance must be None or (at rest, at speed) >= 0 m, "
+                f"got {self.random_clearance}"
+            )
+        if not self.random_clearance_speed > 0.0:
+            raise ValueError(
+                "SynthesisConfig.random_clearance_speed must be > 0 m/s, "
+                f"got {self.random_clearance_speed}"
+            )
+
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+FILTERS = ("centre", "footprint")
+
+SYNTHESIS_PRESETS: dict[str, SynthesisConfig] = {
+    # The paper's and the authors' synthesis: 0.5 m of air around the centre line.
+    "authors": SynthesisConfig(),
+    # BARN's gaps: the outer box padded by 5 cm must fit, and random obstacles come to
+    # 5 cm of it at rest, 0.3 m at 2 m/s (0.3 m past the box's side is about the
+    # authors' 0.5 m from the centre line).
+    "tight": SynthesisConfig(filter="footprint", clearance=0.05, random_clearance=(0.05, 0.3)),
+}
+"""Named synthesis settings (``lflh synthesize --synthesis``, ``lflh pipeline``)."""
+
+# m, spacing of the points an ellipse's outline is tested at; the box is padded by half
+# of it so the test never passes an ellipse that reaches the padded box between points.
+_OUTLINE_SPACING = 0.01
+
+
+def random_obstacle_clearance(config: SynthesisConfig, speed: float) -> float:
+    """The random obstacles' lower distance (m) to a plan that starts at ``speed`` (m/s)."""
+    if config.random_clearance is None:
+        return config.clearance
+    at_rest, at_speed = config.random_clearance
+    return at_rest + (at_speed - at_rest) * min(abs(speed) / config.random_clearance_speed, 1.0)
+
+
+def _ellipse_outline(obstacles: Obstacles2D, index: int, spacing: float) -> np.ndarray:
+    """(n, 2) points on ellipse ``index``'s boundary, at most ``spacing`` apart (arc)."""
+    a, b = obstacles.semi_axes[index]
+    count = max(8, math.ceil(2.0 * math.pi * max(a, b) / spacing))
+    angle = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
+    rotation = obstacles.rotations[index]
+    local = np.stack([a * np.cos(angle), b * np.sin(angle)], axis=1)
+    cos_rot, sin_rot = math.cos(rotation), math.sin(rotation)
+    R = np.array([[cos_rot, -sin_rot], [sin_rot, cos_rot]])
+    return obstacles.centers[index] + local @ R.T
+
+
+def footprint_hits(
+    poses: np.ndarray,
+    obstacles: Obstacles2D,
+    footprint: tuple[float, float],
+    margin: float,
+) -> np.ndarray:
+    """(K,) whether each ellipse comes within ``margin`` of the box swept along ``poses``.
+
+    The swept box is the footprint padded by ``margin`` on every side at each pose (x, y,
+    yaw) of ``poses`` (P, 3), as the safety check pads it. An ellipse hits if its outline
+    (points :data:`_OUTLINE_SPACING` apart, the box padded by half of that more) enters a
+    box or a box's centre lies inside it (the ellipse covers the box). Conservative: it
+    may flag an ellipse up to half the spacing farther than ``margin``, never miss one.
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+    padding = margin + 0.5 * _OUTLINE_SPACING
+    reach = math.hypot(*(0.5 * np.asarray(footprint, dtype=float) + padding))
+    hits = np.zeros(len(obstacles), dtype=bool)
+    for k in range(len(obstacles)):
+        near = (
+            np.hypot(*(poses[:, :2] - obstacles.centers[k]).T)
+            <= reach + obstacles.semi_axes[k].max()
+        )
+        if not near.any():
+            continue
+        single = Obstacles2D(
+            obstacles.centers[k : k + 1],
+            obstacles.semi_axes[k : k + 1],
+            obstacles.rotations[k : k + 1],
+        )
+        covered = signed_distance_to_obstacles(poses[near, :2], single) <= 0.0
+        outline = _ellipse_outline(obstacles, k, _OUTLINE_SPACING)
+        hits[k] = covered.any() or contains_points(outline, poses[near], footprint, padding).any()
+    return hits
+
+
+def clear_of_plan(
+    plan: np.ndarray, obstacles: Obstacles2D, config: SynthesisConfig, clearance: float
+) -> bool:
+    """Whether every obstacle keeps ``clearance`` (m) from the (N, 5) plan, measured as
+    ``config.filter`` says (centre line or swept footprint)."""
+    if len(obstacles) == 0:
+        return True
+    if config.filter == "footprint":
+        return not footprint_hits(plan[:, :3], obstacles, config.footprint, clearance).any()
+    return bool(signed_distance_to_obstacles(plan[:, :2], obstacles).min() >= clearance)
+
+
+def add_synthesis_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--synthesis PRESET`` and the flags that override its filter and clearances."""
+    parser.add_argument(
+        "--synthesis",
+        default="authors",
+        choices=list(SYNTHESIS_PRESETS),
+        help="synthesis settings: authors (0.5 m from the centre line) or tight (default authors)",
+    )
+    parser.add_argument(
+        "--synthesis-filter",
+        default=None,
+        choices=FILTERS,
+        help="measure obstacle distance from the plan's centre line or its swept footprint",
+    )
+    parser.add_argument(
+        "--synthesis-clearance", type=float, default=None, metavar="M", help="filter distance"
+    )
+    parser.add_argument(
+        "--random-clearance",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("AT_REST", "AT_SPEED"),
+        help="random obstacles' lower distance (m) at rest and at 2 m/s",
+    )
+
+
+def synthesis_config_from_args(args: argparse.Namespace, **fields: object) -> SynthesisConfig:
+    """The preset ``args.synthesis`` with the flags of :func:`add_synthesis_arguments`
+    and ``fields`` (e.g. sets_per_plan) replaced."""
+    overrides = {
+        "filter": args.synthesis_filter,
+        "clearance": args.synthesis_clearance,
+        "random_clearance": None if args.random_clearance is None else tuple(args.random_clearance),
+    }
+    overrides = {name: value for name, value in overrides.items() if value is not None}
+    return replace(SYNTHESIS_PRESETS[args.synthesis], **overrides, **fields)
 
 
 def plan_local_goal(plan: np.ndarray, distance: float) -> np.ndarray:
@@ -73,9 +233,11 @@ def sample_random_obstacles(
     plan: np.ndarray, config: SynthesisConfig, rng: np.random.Generator
 ) -> Obstacles2D:
     """Extra obstacles around the robot, kept out of the sector its speed will sweep and
-    off the plan; fewer than asked if the attempts run out."""
+    :func:`random_obstacle_clearance` off the plan; fewer than asked if the attempts run
+    out."""
     speed = abs(plan[0, 3])
     keep_out = speed * config.random_keep_out_time
+    clearance = random_obstacle_clearance(config, speed)
     low, high = config.random_semi_axes
     centers, axes = [], []
     for _ in range(config.random_obstacles):
@@ -91,7 +253,7 @@ def sample_random_obstacles(
             if in_sector:
                 continue
             candidate = Obstacles2D.ellipses(center[None], semi_axes[None])
-            if signed_distance_to_obstacles(plan[:, :2], candidate).min() >= config.clearance:
+            if clear_of_plan(plan, candidate, config, clearance):
                 centers.append(center)
                 axes.append(semi_axes)
                 break
@@ -135,7 +297,7 @@ def synthesize_plan(
     samples = []
     for centers, semi_axes in zip(hallucinated_centers, hallucinated_semi_axes, strict=True):
         hallucinated = Obstacles2D.ellipses(centers, semi_axes)
-        if signed_distance_to_obstacles(plan[:, :2], hallucinated).min() < config.clearance:
+        if not clear_of_plan(plan, hallucinated, config, config.clearance):
             continue
         obstacles = Obstacles2D.concatenate(
             [hallucinated, sample_random_obstacles(plan, config, rng)]

@@ -6,17 +6,18 @@ import argparse
 
 from lflh_drake.models import resolve_model
 from lflh_drake.models.cards import card_path
+from lflh_drake.synthesis import add_synthesis_arguments
 
 
 def _synthesize(args: argparse.Namespace) -> int:
     from lflh_drake.diagrams.hallucination_synthesis import synthesize_training_set
-    from lflh_drake.synthesis import SynthesisConfig
+    from lflh_drake.synthesis import synthesis_config_from_args
 
     out = synthesize_training_set(
         args.plans,
         resolve_model(args.hallucinator, "hallucinator"),
         args.out,
-        SynthesisConfig(sets_per_plan=args.sets_per_plan),
+        synthesis_config_from_args(args, sets_per_plan=args.sets_per_plan),
         workers=args.workers,
         seed=args.seed,
         progress=not args.quiet,
@@ -51,6 +52,7 @@ def add_planner_parsers(verbs: argparse._SubParsersAction) -> None:
     )
     synthesize.add_argument("--out", required=True, help="output folder")
     synthesize.add_argument("--sets-per-plan", type=int, default=10)
+    add_synthesis_arguments(synthesize)
     synthesize.add_argument("--workers", type=int, default=2)
     synthesize.add_argument("--seed", type=int, default=0)
     synthesize.add_argument("--quiet", action="store_true")
