@@ -302,28 +302,38 @@ class EllipsoidObstacles:
 
 
 class PlanTargets(NamedTuple):
-    """Decoder inputs and reconstruction targets cut from recorded plans (2D)."""
+    """Decoder inputs and reconstruction targets cut from recorded plans (D = 2 or 3)."""
 
-    start_state: np.ndarray  # (n, 3, 2): p0 (m), v0 (m/s), a0 (m/s^2)
-    goal: np.ndarray  # (n, 2): the plan's last position (m)
-    positions: np.ndarray  # (n, N, 2) (m)
-    velocities: np.ndarray  # (n, N, 2) (m/s)
+    start_state: np.ndarray  # (n, 3, D): p0 (m), v0 (m/s), a0 (m/s^2)
+    goal: np.ndarray  # (n, D): the plan's last position (m)
+    positions: np.ndarray  # (n, N, D) (m)
+    velocities: np.ndarray  # (n, N, D) (m/s)
 
 
 def plan_targets(
     plans: np.ndarray, dt: float = PLAN_DT, acceleration_samples: int = 9
 ) -> PlanTargets:
-    """Turn plans (n, N, 5) of (x, y, yaw, v, omega) into decoder inputs and targets.
+    """Turn plans into decoder inputs and targets.
 
-    The velocity vector is v (cos yaw, sin yaw). The start acceleration is the tangential
-    part dv/dt, the slope of a least-squares line through the first
-    ``acceleration_samples`` speeds (a single difference of smoothed odometry is noisy),
-    plus the normal part v omega at the first sample, which needs no differencing.
+    2D plans (n, N, 5) of (x, y, yaw, v, omega): the velocity vector is v (cos yaw,
+    sin yaw). The start acceleration is the tangential part dv/dt, the slope of a
+    least-squares line through the first ``acceleration_samples`` speeds (a single
+    difference of smoothed odometry is noisy), plus the normal part v omega at the first
+    sample, which needs no differencing.
+
+    3D plans (n, N, 9) of position, velocity, acceleration (the quadrotor's): the start
+    state is the first row as recorded, the goal the last position.
     """
     plans = np.asarray(plans, dtype=np.float64)
+    if plans.ndim == 3 and plans.shape[2] == 9 and plans.shape[1] >= 2:
+        start_state = plans[:, 0].reshape(-1, 3, 3).copy()
+        return PlanTargets(
+            start_state, plans[:, -1, :3].copy(), plans[:, :, :3].copy(), plans[:, :, 3:6].copy()
+        )
     if plans.ndim != 3 or plans.shape[2] != 5 or plans.shape[1] < 2:
         raise ValueError(
-            f"plans must have shape (n, N, 5) with columns x, y, yaw, v, omega, got {plans.shape}"
+            f"plans must have shape (n, N, 5) with columns x, y, yaw, v, omega, or (n, N, 9) "
+            f"with position, velocity, acceleration, got {plans.shape}"
         )
     if not np.isfinite(dt) or dt <= 0.0:
         raise ValueError(f"dt must be a positive time step in s, got {dt}")

@@ -8,11 +8,16 @@ over the obstacle's centre and a Gaussian over its (pre-softplus) semi-axes:
     semi-axes = softplus(mu_s + sigma_s * eps) (axis-aligned ellipses)
 
 sampled with the reparameterisation trick so that gradients flow into psi. Plans come in
-the frame of their first pose (``lflh_drake.datasets``); the input channels are x, y,
-v cos(yaw), v sin(yaw) and omega.
+the frame of their first pose (``lflh_drake.datasets``). One encoder serves both robots;
+``HallucinationConfig.dim`` picks the plan columns (:func:`plan_features`):
 
-The centre means are predicted as offsets (along-track, cross-track) from anchor points
-spread evenly along the plan, one obstacle either side of each anchor, and the head is
+- D = 2 (Jackal, (B, N, 5) plans x, y, yaw, v, omega): channels x, y, v cos(yaw),
+  v sin(yaw) and omega;
+- D = 3 (quadrotor, (B, N, 9) plans of position, velocity, acceleration): the nine columns
+  as they are, K = 15 axis-aligned ellipsoids.
+
+The centre means are predicted as offsets (along-track, cross-track[, up]) from anchor
+points spread evenly along the plan, one obstacle either side of each anchor, and the head is
 initialised so that they start as a corridor just outside the clearance (the shape of
 LfH's most constrained hallucination). Measured on 2.0 m/s plans, centres predicted
 relative to the plan's mean position instead started with most obstacles out of the
@@ -28,6 +33,9 @@ import torch
 from torch import nn
 from torch.nn import functional
 
+# Plan columns (and encoder input channels) by dimension.
+PLAN_CHANNELS = {2: 5, 3: 9}
+
 
 @dataclass(frozen=True)
 class HallucinationConfig:
@@ -35,7 +43,11 @@ class HallucinationConfig:
 
     num_obstacles: int = 10
     dim: int = 2
-    plan_length: int = 125
+    plan_length: int = 125  # points the encoder and the loss see
+    # Which robot's plans files this model reads, and every how many recorded points it
+    # keeps (the quadrotor's 500 points at 0.005 s become 125 at 0.02 s).
+    robot: str = "jackal"
+    plan_stride: int = 1
     channels: tuple[int, int, int] = (16, 32, 64)
     kernels: tuple[int, int, int] = (5, 5, 3)
     hidden: int = 256
@@ -58,6 +70,17 @@ class HallucinationConfig:
     # (m) from the plan: their surfaces just outside the clearance, like a corridor.
     initial_lateral_offset: float = 0.9
 
+    def __post_init__(self) -> None:
+        if self.dim not in PLAN_CHANNELS:
+            raise ValueError(f"HallucinationConfig.dim must be 2 or 3, got {self.dim}")
+        if self.num_obstacles < 1 or self.plan_stride < 1:
+            raise ValueError("num_obstacles and plan_stride must be >= 1")
+
+    @property
+    def plan_columns(self) -> int:
+        """Columns of the plans this model reads: 5 (x, y, yaw, v, omega) or 9 (p, v, a)."""
+        return PLAN_CHANNELS[self.dim]
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -71,10 +94,46 @@ class HallucinationConfig:
 
 
 def plan_features(plans: torch.Tensor) -> torch.Tensor:
-    """(B, N, 5) plans (x, y, yaw, v, omega) -> (B, 5, N) encoder input channels."""
+    """(B, N, C) plans -> (B, C, N) encoder input channels.
+
+    C = 5, (x, y, yaw, v, omega): x, y, v cos(yaw), v sin(yaw), omega. C = 9, (p, v, a) in
+    the gravity-aligned first-pose frame: the columns themselves (Cartesian already).
+    """
+    if plans.shape[-1] == PLAN_CHANNELS[3]:
+        return plans.transpose(1, 2)
     x, y, yaw, v, omega = plans.unbind(-1)
-    features = torch.stack([x, y, v * torch.cos(yaw), v * torch.sin(yaw), omega], dim=1)
-    return features
+    return torch.stack([x, y, v * torch.cos(yaw), v * torch.sin(yaw), omega], dim=1)
+
+
+def plan_positions(plans: torch.Tensor) -> torch.Tensor:
+    """(B, N, D) positions of (B, N, 5) or (B, N, 9) plans."""
+    return plans[..., :3] if plans.shape[-1] == PLAN_CHANNELS[3] else plans[..., :2]
+
+
+# Below this speed (m/s) the direction of travel falls back to the first pose's heading.
+_SLOW_SPEED = 1e-3
+
+
+def plan_headings(plans: torch.Tensor) -> torch.Tensor:
+    """(B, N, 2) horizontal unit direction of travel: (cos yaw, sin yaw) of a Jackal plan;
+    the horizontal velocity's direction for a quadrotor (+x, the heading at the first
+    pose, while hovering)."""
+    if plans.shape[-1] != PLAN_CHANNELS[3]:
+        yaw = plans[..., 2]
+        return torch.stack([torch.cos(yaw), torch.sin(yaw)], dim=-1)
+    horizontal = plans[..., 3:5] + torch.tensor([_SLOW_SPEED, 0.0], dtype=plans.dtype)
+    return horizontal / torch.linalg.vector_norm(horizontal, dim=-1, keepdim=True)
+
+
+def plan_tangents(plans: torch.Tensor) -> torch.Tensor:
+    """(B, N, D) unit direction of travel: the heading in 2D, the velocity's direction in
+    3D (the heading while hovering); cross-track errors are normal to it."""
+    if plans.shape[-1] != PLAN_CHANNELS[3]:
+        return plan_headings(plans)
+    heading = torch.cat([plan_headings(plans), torch.zeros_like(plans[..., :1])], dim=-1)
+    velocity = plans[..., 3:6]
+    speed = torch.linalg.vector_norm(velocity, dim=-1, keepdim=True)
+    return torch.where(speed > _SLOW_SPEED, velocity / speed.clamp_min(_SLOW_SPEED), heading)
 
 
 @dataclass
@@ -123,13 +182,16 @@ def _conv_output_length(length: int, kernel: int) -> int:
 
 
 class HallucinationEncoder(nn.Module):
-    """g_psi: (B, N, 5) plans -> :class:`ObstacleDistribution` of K obstacles."""
+    """g_psi: (B, N, C) plans -> :class:`ObstacleDistribution` of K obstacles in D dims.
+
+    C = ``config.plan_columns`` (5 in 2D, 9 in 3D), N = ``config.plan_length``.
+    """
 
     def __init__(self, config: HallucinationConfig = HallucinationConfig()) -> None:
         super().__init__()
         self.config = config
         layers: list[nn.Module] = []
-        in_channels, length = 5, config.plan_length
+        in_channels, length = config.plan_columns, config.plan_length
         for out_channels, kernel in zip(config.channels, config.kernels, strict=True):
             layers += [nn.Conv1d(in_channels, out_channels, kernel, stride=2), nn.LeakyReLU()]
             in_channels, length = out_channels, _conv_output_length(length, kernel)
@@ -161,9 +223,13 @@ class HallucinationEncoder(nn.Module):
             final.bias.copy_(bias.flatten())
 
     def _anchored_centers(self, plans: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
-        """Centres from (along-track, cross-track[, up]) offsets at the anchor points."""
+        """Centres from (along-track, cross-track[, up]) offsets at the anchor points.
+
+        Along- and cross-track are horizontal (the heading at the anchor); up is z, so a
+        quadrotor's obstacles start level with it.
+        """
         anchors = plans[:, self.anchor_indices]
-        cos_yaw, sin_yaw = torch.cos(anchors[..., 2]), torch.sin(anchors[..., 2])
+        cos_yaw, sin_yaw = plan_headings(anchors).unbind(-1)
         planar = torch.stack(
             [
                 anchors[..., 0] + cos_yaw * offsets[..., 0] - sin_yaw * offsets[..., 1],
@@ -171,12 +237,14 @@ class HallucinationEncoder(nn.Module):
             ],
             dim=-1,
         )
-        return torch.cat([planar, offsets[..., 2:]], dim=-1)
+        return torch.cat([planar, plan_positions(anchors)[..., 2:] + offsets[..., 2:]], dim=-1)
 
     def forward(self, plans: torch.Tensor) -> ObstacleDistribution:
-        if plans.ndim != 3 or plans.shape[1:] != (self.config.plan_length, 5):
+        expected = (self.config.plan_length, self.config.plan_columns)
+        if plans.ndim != 3 or plans.shape[1:] != expected:
             raise ValueError(
-                f"plans must have shape (B, {self.config.plan_length}, 5), got {tuple(plans.shape)}"
+                f"plans must have shape (B, {expected[0]}, {expected[1]}) for this "
+                f"{self.config.dim}D ({self.config.robot}) hallucinator, got {tuple(plans.shape)}"
             )
         raw = self.head(self.convolutions(plan_features(plans)))
         raw = raw.view(-1, self.config.num_obstacles, 4, self.config.dim)

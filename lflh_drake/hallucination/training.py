@@ -38,6 +38,7 @@ from lflh_drake.hallucination.losses import (
     reconstruction_errors,
 )
 from lflh_drake.hallucination.model import HallucinationConfig, HallucinationEncoder
+from lflh_drake.hallucination.setups import HALLUCINATION_DECODER
 from lflh_drake.io import atomic_torch_save, load_torch_artefact
 from lflh_drake.models.cards import file_sha256, loss_curve, new_session, write_model_card
 
@@ -52,24 +53,6 @@ LOG_FIELDS = (
     "failed_solves",
     "samples",
 )
-
-
-# Ego-Planner's collision term is a soft penalty: its plans sink into the clearance zone
-# until collision and smoothness forces balance, about 0.25-0.35 m short of a 0.5 m
-# clearance. For the re-plan among obstacles to reproduce p while every obstacle keeps
-# c = 0.5 m from p, the decoder plans with a wider safety distance. Measured on held-out
-# 2.0 m/s plans after 60 epochs (margin 0.15 m, ramp 25 unless noted):
-#
-#   decoder clearance   recon / no-obstacle   cross-track ratio   valid fraction
-#   0.5 (margin 0.1, ramp 10)     0.55               0.45               0.48
-#   0.75 (margin 0.1, ramp 10)    0.39               0.32               0.59
-#   1.0 (margin 0.1)              0.29               0.26               0.86
-#   1.0 (margin 0.2)              0.35               0.34               0.97
-#   1.2                           0.29               0.23               0.94
-#
-# The smoothness and feasibility weights stay Ego-Planner's, so the no-obstacle baseline
-# is the planner's own.
-HALLUCINATION_DECODER = EgoPlannerConfig(clearance=1.2)
 
 
 class CheckpointError(ValueError):

@@ -1,0 +1,177 @@
+"""Each robot's settings of learned hallucination, chosen from the plans file.
+
+``lflh hallucinate train|eval`` read the ``robot`` marker of a plans file
+(:mod:`lflh_drake.datasets.common`) and take that robot's :class:`HallucinationSetup`:
+the model and loss settings (:class:`HallucinationConfig`) and the decoder's problem
+(:class:`EgoPlannerConfig`). Everything else (encoder, losses, training, metrics) is one
+code path for D = 2 and D = 3.
+
+- Jackal (2D): 10 axis-aligned ellipses, the paper's 2D weights; plans (n, 125, 5).
+- Quadrotor (3D, paper Sec. IV-B and the authors' code, field notes section 3): 15
+  axis-aligned ellipsoids, size prior mean 0.6 m and variance 0.2 m^2, clearance
+  c = 0.6 m, lambda_1 = 0.5, lambda_2 = 5.0; the 3D Ego-Planner with its weights
+  1.0 / 0.5 / 0.1, v_max 2 m/s, a_max 3 m/s^2 and per-axis limits as its code has them.
+  Plans (n, 500, 9) at 0.005 s; every 4th point is kept, 125 points at 0.02 s
+  (t = 0 .. 2.48 s, the last kept point is the decoder's goal). The spline has 13 control
+  points at a 0.248 s knot span, so it has no detail that 0.02 s samples miss (it bends
+  at most every 0.25 s), and the sum over 125 points balances the reconstruction against
+  the regularisers at the paper's N = 125 and its weights: with 500 points the same
+  error would weigh 4 x more beside them.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lflh_drake.datasets import PlanFileError, load_plans, load_quadrotor_plans
+from lflh_drake.datasets import jackal as jackal_plans
+from lflh_drake.datasets import quadrotor as quadrotor_plans
+from lflh_drake.ego_planner import EgoPlannerConfig
+from lflh_drake.hallucination.model import HallucinationConfig
+
+# Ego-Planner's collision term is a soft penalty: its plans sink into the clearance zone
+# until collision and smoothness forces balance, about 0.25-0.35 m short of a 0.5 m
+# clearance. For the re-plan among obstacles to reproduce p while every obstacle keeps
+# c = 0.5 m from p, the decoder plans with a wider safety distance. Measured on held-out
+# 2.0 m/s plans after 60 epochs (margin 0.15 m, ramp 25 unless noted):
+#
+#   decoder clearance   recon / no-obstacle   cross-track ratio   valid fraction
+#   0.5 (margin 0.1, ramp 10)     0.55               0.45               0.48
+#   0.75 (margin 0.1, ramp 10)    0.39               0.32               0.59
+#   1.0 (margin 0.1)              0.29               0.26               0.86
+#   1.0 (margin 0.2)              0.35               0.34               0.97
+#   1.2                           0.29               0.23               0.94
+#
+# The smoothness and feasibility weights stay Ego-Planner's, so the no-obstacle baseline
+# is the planner's own.
+HALLUCINATION_DECODER = EgoPlannerConfig(clearance=1.2)
+
+QUADROTOR_MODEL = HallucinationConfig(
+    num_obstacles=15,
+    dim=3,
+    plan_length=125,
+    robot=quadrotor_plans.ROBOT,
+    plan_stride=4,
+    lambda_prior=0.5,
+    lambda_collision=5.0,
+    clearance=0.6,
+    size_prior_mean=0.6,
+    size_prior_variance=0.2,
+    # Surfaces of prior-sized obstacles just outside the clearance: 0.6 + 0.6 + 0.15 m.
+    initial_lateral_offset=1.35,
+)
+# The decoder's safety distance is wider than c for the reason given above
+# HALLUCINATION_DECODER. One thread: the quadrotor's training leaves the second core to
+# others.
+QUADROTOR_DECODER = EgoPlannerConfig(
+    dim=3,
+    num_obstacles=15,
+    clearance=1.2,
+    max_velocity=2.0,
+    max_acceleration=3.0,
+    feasibility_norm="axis",
+    num_threads=1,
+)
+
+
+@dataclass(frozen=True)
+class HallucinationSetup:
+    """One robot's hallucination settings and its plans loader."""
+
+    robot: str
+    description: str  # its plans files in words, for errors
+    model: HallucinationConfig
+    decoder: EgoPlannerConfig
+    load: Callable[[str | os.PathLike], Any]
+
+
+SETUPS = {
+    jackal_plans.ROBOT: HallucinationSetup(
+        jackal_plans.ROBOT,
+        "2D Jackal plans (n, 125, 5)",
+        HallucinationConfig(),
+        HALLUCINATION_DECODER,
+        load_plans,
+    ),
+    quadrotor_plans.ROBOT: HallucinationSetup(
+        quadrotor_plans.ROBOT,
+        "3D quadrotor plans (n, 500, 9)",
+        QUADROTOR_MODEL,
+        QUADROTOR_DECODER,
+        load_quadrotor_plans,
+    ),
+}
+
+
+class ConfigurationMismatchError(PlanFileError):
+    """Plans of one robot given to a model or checkpoint of another."""
+
+
+def setup_for_robot(robot: str) -> HallucinationSetup:
+    if robot not in SETUPS:
+        raise ValueError(f"no hallucination setup for robot {robot!r}; known: {sorted(SETUPS)}")
+    return SETUPS[robot]
+
+
+def plans_file_robot(path: str | os.PathLike) -> str:
+    """The robot whose plans ``path`` holds (its ``robot`` marker; files from before the
+    marker are told apart by their columns). Unreadable files are left to the loaders,
+    whose errors name the problem: they are reported here as the Jackal's."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            if "robot" in archive.files:
+                return str(archive["robot"])
+            if "plans" in archive.files and archive["plans"].shape[-1:] == (9,):
+                return quadrotor_plans.ROBOT
+    except (OSError, ValueError, EOFError):
+        pass
+    return jackal_plans.ROBOT
+
+
+def load_plans_for(
+    path: str | os.PathLike, expected: HallucinationConfig | None = None, what: str = ""
+) -> tuple[HallucinationSetup, Any]:
+    """(setup, dataset) of the plans file at ``path``.
+
+    With ``expected`` (a trained model's or a checkpoint's configuration, described by
+    ``what``), plans of another robot are refused with a
+    :class:`ConfigurationMismatchError` naming both.
+    """
+    robot = plans_file_robot(path)
+    if expected is not None and robot != expected.robot:
+        found = SETUPS[robot].description if robot in SETUPS else f"plans of robot {robot!r}"
+        wanted = SETUPS[expected.robot].description if expected.robot in SETUPS else ""
+        raise ConfigurationMismatchError(
+            f"{path}: holds {found}, but {what or 'the model'} is a {expected.dim}D "
+            f"{expected.robot} hallucinator that expects {wanted}"
+        )
+    setup = setup_for_robot(robot)
+    return setup, setup.load(path)
+
+
+def model_plans(
+    plans: np.ndarray, config: HallucinationConfig, source: str = "plans"
+) -> np.ndarray:
+    """Recorded plans (n, M, C) -> the (n, N, C) plans the model sees: every
+    ``plan_stride``-th point. ValueError naming ``source`` unless the shape fits."""
+    plans = np.asarray(plans, dtype=np.float64)
+    columns, stride = config.plan_columns, config.plan_stride
+    recorded = config.plan_length * stride - (stride - 1)  # fewest points that give N
+    if (
+        plans.ndim != 3
+        or plans.shape[2] != columns
+        or not recorded <= plans.shape[1] <= recorded + stride - 1
+    ):
+        expected = SETUPS[config.robot].description if config.robot in SETUPS else ""
+        raise ConfigurationMismatchError(
+            f"{source}: shape {plans.shape} does not fit this {config.dim}D {config.robot} "
+            f"hallucinator; it expects {expected}"
+        )
+    return plans[:, ::stride]
