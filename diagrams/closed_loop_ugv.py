@@ -42,6 +42,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import IntEnum
 from pathlib import Path
 
 import numpy as np
@@ -547,9 +548,16 @@ def _episode_result(
 
 
 def branch_shares(
-    log_times: np.ndarray, logged_branches: np.ndarray, states: np.ndarray
+    log_times: np.ndarray,
+    logged_branches: np.ndarray,
+    states: np.ndarray,
+    branches: type[IntEnum] = Branch,
+    position_columns: slice = slice(1, 3),
 ) -> dict[str, float]:
-    """Fractions of control steps and of distance driven in each :class:`Branch`.
+    """Fractions of control steps and of distance driven in each of ``branches`` (an
+    IntEnum with a ``label``: the Jackal's :class:`Branch`, the quadrotor's
+    ``FlightBranch``); the distance is that of ``states[:, position_columns]`` (x, y
+    for the Jackal, x, y, z for the quadrotor).
 
     Args:
         log_times: (S,) s, the branch log's sample times (one per control period from 0).
@@ -560,21 +568,21 @@ def branch_shares(
             samples is credited to the branch in effect at its start.
     """
     log_times = np.asarray(log_times, dtype=float)
-    branches = np.rint(np.asarray(logged_branches, dtype=float)).astype(int)[1:]
+    logged = np.rint(np.asarray(logged_branches, dtype=float)).astype(int)[1:]
     shares = {}
-    for branch in Branch:
+    for branch in branches:
         shares[f"share_steps_{branch.label}"] = (
-            float(np.mean(branches == branch)) if len(branches) else math.nan
+            float(np.mean(logged == branch)) if len(logged) else math.nan
         )
-    segment_lengths = np.hypot(*np.diff(states[:, 1:3], axis=0).T)
+    segment_lengths = np.linalg.norm(np.diff(states[:, position_columns], axis=0), axis=1)
     total = float(segment_lengths.sum())
-    if len(branches):
+    if len(logged):
         # The step in effect at time t is the first sample after t (the last one past
         # the log's end).
         in_effect = np.searchsorted(log_times[1:], states[:-1, 0], side="right")
-        credited = branches[np.minimum(in_effect, len(branches) - 1)]
-    for branch in Branch:
-        driven = float(segment_lengths[credited == branch].sum()) if len(branches) else 0.0
+        credited = logged[np.minimum(in_effect, len(logged) - 1)]
+    for branch in branches:
+        driven = float(segment_lengths[credited == branch].sum()) if len(logged) else 0.0
         shares[f"share_distance_{branch.label}"] = driven / total if total > 0.0 else math.nan
     return shares
 
