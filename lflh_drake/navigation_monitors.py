@@ -11,6 +11,7 @@ centre). ``X_WB`` is (x, y, yaw) in m, m, rad.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,6 +89,11 @@ class EpisodeMonitor:
     interpolated between steps, so their times do not depend on the step size. Checks run
     in the order collision, goal, timeout: a step that both touches a cylinder and enters
     the goal region is a collision.
+
+    For a plant without that continuous state (the multibody Jackal), ``pose`` reads X_WB
+    from the root context; ``contact`` decides collisions instead of the footprint
+    clearance (it gets the root context and the exact 2D clearance, which is still what
+    ``min_clearance`` records).
     """
 
     def __init__(
@@ -100,6 +106,8 @@ class EpisodeMonitor:
         goal_tolerance: float,
         time_limit: float,
         clock_start_distance: float = CLOCK_START_DISTANCE,
+        pose: Callable[[Context], np.ndarray] | None = None,
+        contact: Callable[[Context, float], bool] | None = None,
     ) -> None:
         if not time_limit > 0.0:
             raise ValueError(f"time_limit must be > 0, got {time_limit}")
@@ -113,6 +121,8 @@ class EpisodeMonitor:
         self._tolerance = float(goal_tolerance)
         self._time_limit = float(time_limit)
         self._clock_start_distance = float(clock_start_distance)
+        self._pose = pose
+        self._contact = contact
         self.reset()
 
     def reset(self) -> None:
@@ -130,8 +140,11 @@ class EpisodeMonitor:
         return footprint_clearance(X_WB, self._footprint, self._centers, self._radius)
 
     def __call__(self, root_context: Context) -> EventStatus:
-        context = self._plant.GetMyContextFromRoot(root_context)
-        X_WB = context.get_continuous_state_vector().CopyToVector()[:3]
+        if self._pose is None:
+            context = self._plant.GetMyContextFromRoot(root_context)
+            X_WB = context.get_continuous_state_vector().CopyToVector()[:3]
+        else:
+            X_WB = np.asarray(self._pose(root_context), dtype=float)[:3]
         time = root_context.get_time()
         outcome = self.outcome
         outcome.steps += 1
@@ -152,7 +165,10 @@ class EpisodeMonitor:
             )
         clearance = self.clearance(X_WB)
         outcome.min_clearance = min(outcome.min_clearance, clearance)
-        if clearance <= 0.0:
+        touching = (
+            clearance <= 0.0 if self._contact is None else self._contact(root_context, clearance)
+        )
+        if touching:
             return self._terminate("collision", time)
         if goal_distance <= self._tolerance:
             arrival = (

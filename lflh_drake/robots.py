@@ -243,6 +243,67 @@ JACKAL = JackalConfig()
 
 
 @dataclass(frozen=True)
+class JackalMultibodyConfig:
+    """The Jackal as a rigid-body model (``lflh_drake.systems.jackal_multibody``).
+
+    Masses and inertias are the Jackal URDF's (``jackal_description``); the wheel mapping
+    and limits are ``jackal_control``'s diff-drive controller config (``control.yaml``).
+    The motor torque limit and the ground friction are not published: the defaults give
+    0 -> 1.9 m/s in about 0.3 s and a turn in place at the commanded rate (field notes,
+    Sec. 9). Frames: chassis C (x forward, y left, z up, origin at the URDF's
+    ``base_link``), wheel axes along Cy.
+    """
+
+    chassis_mass: float = 16.523  # kg
+    p_CCcm: tuple[float, float, float] = (0.012, 0.002, 0.067)  # m, centre of mass in C
+    chassis_inertia: tuple[float, float, float] = (0.3136, 0.3922, 0.4485)  # kg m^2 about Ccm
+    wheel_mass: float = 0.477  # kg, each of four
+    wheel_inertia: tuple[float, float, float] = (0.0013, 0.0024, 0.0013)  # kg m^2, axle = y
+    wheel_radius: float = 0.098  # m
+    wheel_width: float = 0.04  # m
+    track: float = 0.376  # m, left-right wheel centres
+    wheelbase: float = 0.262  # m, front-rear wheel centres
+    wheel_vertical_offset: float = 0.0345  # m, axles above the chassis origin
+    # diff_drive_controller: the wheel separation it uses is track * multiplier, which
+    # makes a skid-steer robot turn at the commanded rate despite its wheels' slip.
+    wheel_separation_multiplier: float = 1.5
+    wheel_torque_limit: float = 3.0  # N m per wheel motor
+    wheel_damping_gain: float = 10.0  # N m s / rad, velocity servo gain
+    ground_friction: float = 0.6  # Coulomb coefficient, wheel-ground
+    obstacle_friction: float = 0.1  # low, so that a robot pressed on a post does not climb it
+    time_step: float = 0.005  # s, discrete MultibodyPlant step (and wheel-servo update)
+    collision_height: float = 0.22  # m, height of the robot's collision box
+    collision_bottom: float = 0.03  # m, the box's bottom above the ground at rest
+    obstacle_height: float = 1.0  # m, BARN cylinders
+
+    def __post_init__(self) -> None:
+        positive = (
+            "chassis_mass wheel_mass wheel_radius wheel_width track wheelbase "
+            "wheel_separation_multiplier wheel_torque_limit wheel_damping_gain "
+            "ground_friction obstacle_friction time_step collision_height obstacle_height"
+        ).split()
+        for name in positive:
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0.0):
+                raise ValueError(f"JackalMultibodyConfig.{name} must be > 0, got {value!r}")
+        for name in ("chassis_inertia", "wheel_inertia"):
+            if not all(np.isfinite(v) and v > 0.0 for v in getattr(self, name)):
+                raise ValueError(f"JackalMultibodyConfig.{name} must be 3 positive moments")
+
+    @property
+    def total_mass(self) -> float:
+        return self.chassis_mass + 4.0 * self.wheel_mass
+
+    @property
+    def wheel_separation(self) -> float:
+        """The diff-drive controller's wheel separation (m): track x multiplier."""
+        return self.track * self.wheel_separation_multiplier
+
+
+JACKAL_MULTIBODY = JackalMultibodyConfig()
+
+
+@dataclass(frozen=True)
 class QuadrotorConfig:
     """A quadrotor flown by a geometric SE(3) tracking controller (Lee et al. 2010).
 
