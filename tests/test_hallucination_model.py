@@ -152,8 +152,17 @@ def test_reconstruction_and_cross_track_errors_by_hand():
     np.testing.assert_allclose(errors.numpy(), [0.75])
     errors = reconstruction_errors(estimate, estimate, target, target, velocity_weight=2.0)
     np.testing.assert_allclose(errors.numpy(), [0.75 + 2.0 * 0.75])
-    # Heading +x: the cross-track part is the y error; heading +y: minus the x error.
+    # Heading +x: the cross-track part is the y error; heading +y: the x error.
     yaw = torch.tensor([[0.0, math.pi / 2, math.pi / 2]], dtype=torch.float64)
+    tangents = torch.stack([torch.cos(yaw), torch.sin(yaw)], dim=-1)
     np.testing.assert_allclose(
-        cross_track_errors(estimate, target, yaw).numpy(), [[0.4, -0.3, -0.3]], atol=1e-12
+        cross_track_errors(estimate, target, tangents).numpy(),
+        [[[0.0, 0.4], [0.3, 0.0], [0.3, 0.0]]],
+        atol=1e-12,
+    )
+    # 3D: travel along (1, 1, 0)/sqrt(2); an error (1, 0, 2) keeps (0.5, -0.5, 2) normal.
+    tangent = torch.tensor([[[1.0, 1.0, 0.0]]], dtype=torch.float64) / math.sqrt(2.0)
+    error = torch.tensor([[[1.0, 0.0, 2.0]]], dtype=torch.float64)
+    np.testing.assert_allclose(
+        cross_track_errors(error, 0 * error, tangent).numpy(), [[[0.5, -0.5, 2.0]]], atol=1e-12
     )

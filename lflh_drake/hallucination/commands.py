@@ -1,4 +1,5 @@
-"""``lflh hallucinate train`` and ``lflh hallucinate eval``."""
+"""``lflh hallucinate train`` and ``lflh hallucinate eval``, for either robot's plans file
+(the file says which; :mod:`lflh_drake.hallucination.setups`)."""
 
 from __future__ import annotations
 
@@ -13,10 +14,9 @@ from lflh_drake.models.cards import card_path
 
 
 def _train(args: argparse.Namespace) -> int:
-    from lflh_drake.hallucination.model import HallucinationConfig
     from lflh_drake.hallucination.plotting import save_hallucination_figure
+    from lflh_drake.hallucination.setups import plans_file_robot, setup_for_robot
     from lflh_drake.hallucination.training import (
-        HALLUCINATION_DECODER,
         TrainingConfig,
         load_hallucinator,
         train_hallucinator,
@@ -29,15 +29,16 @@ def _train(args: argparse.Namespace) -> int:
         seed=args.seed,
         max_plans=args.max_plans,
     )
+    setup = setup_for_robot(plans_file_robot(args.plans))
+    overrides = {"max_velocity": args.max_velocity, "clearance": args.decoder_clearance}
+    decoder = dataclasses.replace(
+        setup.decoder, **{key: value for key, value in overrides.items() if value is not None}
+    )
     out = train_hallucinator(
         args.plans,
         args.out,
-        HallucinationConfig(),
-        dataclasses.replace(
-            HALLUCINATION_DECODER,
-            max_velocity=args.max_velocity,
-            clearance=args.decoder_clearance,
-        ),
+        setup.model,
+        decoder,
         training,
         resume=args.resume,
         progress=not args.quiet,
@@ -47,24 +48,24 @@ def _train(args: argparse.Namespace) -> int:
     print(f"wrote {card_path(out)}")
     print(f"wrote {Path(args.out) / 'log.csv'}")
     if not args.no_plot:
-        from lflh_drake.datasets import load_plans
-
-        dataset = load_plans(args.plans)
+        dataset = setup.load(args.plans)
         figure = Path(args.out) / "hallucinations.png"
         held_out = dataset.plans[-6 * 25 :: 25]  # plans from the held-out end of the run
-        save_hallucination_figure(figure, load_hallucinator(out), held_out, args.seed)
-        print(f"wrote {figure}")
+        for path in save_hallucination_figure(figure, load_hallucinator(out), held_out, args.seed):
+            print(f"wrote {path}")
     return 0
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from lflh_drake.datasets import load_plans
     from lflh_drake.hallucination.plotting import save_hallucination_figure
+    from lflh_drake.hallucination.setups import load_plans_for
     from lflh_drake.hallucination.training import evaluate_hallucinator, load_hallucinator
     from lflh_drake.io import atomic_write_json
 
     hallucinator = load_hallucinator(resolve_model(args.hallucinator, "hallucinator"))
-    dataset = load_plans(args.plans)
+    _, dataset = load_plans_for(
+        args.plans, hallucinator.encoder.config, f"hallucinator {args.hallucinator!r}"
+    )
     metrics = evaluate_hallucinator(
         hallucinator, dataset, args.max_plans, args.seed, progress=not args.quiet
     )
@@ -87,8 +88,10 @@ def _eval(args: argparse.Namespace) -> int:
     if not args.no_plot:
         figure = Path(args.out).with_suffix(".png")
         chosen = np.linspace(0, len(dataset) - 1, 6).astype(int)
-        save_hallucination_figure(figure, hallucinator, dataset.plans[chosen], args.seed)
-        print(f"wrote {figure}")
+        for path in save_hallucination_figure(
+            figure, hallucinator, dataset.plans[chosen], args.seed
+        ):
+            print(f"wrote {path}")
     return 0
 
 
@@ -99,22 +102,32 @@ def add_hallucinate_parser(verbs: argparse._SubParsersAction) -> argparse.Argume
     train = sub.add_parser(
         "train", help="train g_psi on plans.npz -> DIR/hallucinator.pt + card DIR/hallucinator.json"
     )
-    train.add_argument("--plans", required=True, help="plans.npz from lflh collect")
+    train.add_argument(
+        "--plans",
+        required=True,
+        help="plans.npz from lflh collect (Jackal, 2D) or lflh uav collect (quadrotor, 3D)",
+    )
     train.add_argument("--out", required=True, help="output folder")
     train.add_argument("--epochs", type=int, default=60)
     train.add_argument("--batch-size", type=int, default=32)
     train.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--max-plans", type=int, default=None, help="use the first K plans")
-    train.add_argument("--max-velocity", type=float, default=2.0, help="decoder's v_max (m/s)")
+    train.add_argument(
+        "--max-velocity", type=float, default=None, help="decoder's v_max (m/s; default: 2.0)"
+    )
     train.add_argument(
         "--decoder-clearance",
         type=float,
-        default=1.2,
-        help="decoder's safety distance (m); see HALLUCINATION_DECODER",
+        default=None,
+        help="decoder's safety distance (m; default: the robot's, see setups.py)",
     )
     train.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
-    train.add_argument("--no-plot", action="store_true", help="skip DIR/hallucinations.png")
+    train.add_argument(
+        "--no-plot",
+        action="store_true",
+        help="skip DIR/hallucinations.png (and, for 3D plans, DIR/hallucinations.html)",
+    )
     train.add_argument("--quiet", action="store_true", help="no progress bar")
     train.set_defaults(func=_train)
 
@@ -123,7 +136,9 @@ def add_hallucinate_parser(verbs: argparse._SubParsersAction) -> argparse.Argume
         "--hallucinator", required=True, help="a hallucinator.pt or a shipped name (jackal-2.0)"
     )
     evaluate.add_argument("--plans", required=True)
-    evaluate.add_argument("--out", required=True, help="METRICS.json (a PNG is saved beside)")
+    evaluate.add_argument(
+        "--out", required=True, help="METRICS.json (a PNG, for 3D plans also an HTML, beside)"
+    )
     evaluate.add_argument("--max-plans", type=int, default=None)
     evaluate.add_argument("--seed", type=int, default=0)
     evaluate.add_argument("--no-plot", action="store_true")

@@ -15,9 +15,10 @@
   pre-softplus variable by the delta method);
 - collision: sum of max(c - d, 0)^2 over obstacle/plan-point pairs and obstacle pairs.
 
-Distances to axis-aligned ellipses use the first-order estimate f / |grad f| of
-f(q) = |q / s| - 1, the same formula as ``lflh_drake.geometry.signed_distance_to_obstacles``
-(a test ties the two): exact for discs and on the boundary, conservative outside.
+Distances to axis-aligned ellipses (2D) and ellipsoids (3D) use the first-order estimate
+f / |grad f| of f(q) = |q / s| - 1, the same formula as
+``lflh_drake.geometry.signed_distance_to_obstacles`` (a test ties the two): exact for
+discs and spheres and on the boundary, conservative outside.
 """
 
 from __future__ import annotations
@@ -130,8 +131,9 @@ def reconstruction_errors(
 
 
 def cross_track_errors(
-    positions: torch.Tensor, target_positions: torch.Tensor, target_yaw: torch.Tensor
+    positions: torch.Tensor, target_positions: torch.Tensor, tangents: torch.Tensor
 ) -> torch.Tensor:
-    """(B, N) position error normal to the plan's heading (the path's shape)."""
+    """(B, N, D) position error normal to the plan's unit direction of travel ``tangents``
+    (B, N, D): the error of the path's shape, without its timing along the path."""
     error = positions - target_positions
-    return -torch.sin(target_yaw) * error[..., 0] + torch.cos(target_yaw) * error[..., 1]
+    return error - (error * tangents).sum(dim=-1, keepdim=True) * tangents

@@ -5,6 +5,9 @@ obstacles with the differentiable Ego-Planner, and descends
 
     recon(plan, re-plan) + lambda_prior * prior + lambda_collision * collision.
 
+The robot (Jackal 2D, quadrotor 3D) and with it every robot-specific number come from the
+plans file (:mod:`lflh_drake.hallucination.setups`); this module is the same for both.
+
 Artefacts in the output folder:
 
 - ``checkpoint.pt``: everything needed to resume (model, optimiser, epoch, step inside the
@@ -28,17 +31,25 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lflh_drake.datasets import PlanDataset, load_plans
 from lflh_drake.ego_planner import EgoPlanner, EgoPlannerConfig, ego_plan, plan_targets
-from lflh_drake.geometry import Obstacles2D, signed_distance_to_obstacles
 from lflh_drake.hallucination.losses import (
     collision_loss,
     cross_track_errors,
+    ellipse_distances,
     prior_loss,
     reconstruction_errors,
 )
-from lflh_drake.hallucination.model import HallucinationConfig, HallucinationEncoder
-from lflh_drake.hallucination.setups import HALLUCINATION_DECODER
+from lflh_drake.hallucination.model import (
+    HallucinationConfig,
+    HallucinationEncoder,
+    plan_positions,
+    plan_tangents,
+)
+from lflh_drake.hallucination.setups import (
+    load_plans_for,
+    model_plans,
+    setup_for_robot,
+)
 from lflh_drake.io import atomic_torch_save, load_torch_artefact
 from lflh_drake.models.cards import file_sha256, loss_curve, new_session, write_model_card
 
@@ -57,6 +68,10 @@ LOG_FIELDS = (
 
 class CheckpointError(ValueError):
     """A checkpoint or hallucinator file that does not fit the run or the code."""
+
+
+def _describe(config: dict) -> str:
+    return f"{config.get('dim', 2)}D {config.get('robot', 'jackal')}"
 
 
 @dataclass(frozen=True)
@@ -84,7 +99,7 @@ class TrainingConfig:
 class PlanTensors:
     """A plan batch with the decoder's boundary conditions, as float64 tensors."""
 
-    plans: torch.Tensor  # (B, N, 5)
+    plans: torch.Tensor  # (B, N, C): the model's plans (C = 5 in 2D, 9 in 3D)
     start_state: torch.Tensor  # (B, 3, D)
     goal: torch.Tensor  # (B, D)
     target_positions: torch.Tensor  # (B, N, D)
@@ -146,10 +161,10 @@ def hallucination_losses(
     )
     valid = valid.bool()
     reconstruction = errors[valid].mean() if valid.any() else errors.sum() * 0.0
-    plan_positions = batch.plans[:, :, : config.dim]
-    prior = prior_loss(distribution, centers, plan_positions, config).mean()
+    recorded_positions = plan_positions(batch.plans)
+    prior = prior_loss(distribution, centers, recorded_positions, config).mean()
     collision = collision_loss(
-        plan_positions,
+        recorded_positions,
         centers,
         semi_axes,
         config.clearance + config.collision_margin,
@@ -239,27 +254,32 @@ def train_hallucinator(
 ) -> Path:
     """Train g_psi on a ``plans.npz``; returns the path of ``hallucinator.pt``.
 
+    The plans file says which robot it is; ``model_config`` and ``decoder_config`` default
+    to that robot's (:data:`~lflh_drake.hallucination.setups.SETUPS`), and a given
+    ``model_config`` of another robot is refused (``ConfigurationMismatchError``).
     With ``resume``, continues from ``out_dir/checkpoint.pt`` if it exists; a checkpoint of
     another configuration or plans file is refused with a :class:`CheckpointError`.
     ``command`` is the command line recorded in the model card (default: this process's).
     """
     started = time.perf_counter()
-    model_config = model_config or HallucinationConfig()
-    decoder_config = decoder_config or HALLUCINATION_DECODER
+    setup, dataset = load_plans_for(plans_path, model_config, "the model configuration")
+    model_config = model_config or setup.model
+    decoder_config = decoder_config or setup.decoder
+    if decoder_config.dim != model_config.dim:
+        raise ValueError(
+            f"decoder_config.dim = {decoder_config.dim}, the model's dim = {model_config.dim}"
+        )
+    # The decoder's threads set the process's share of the CPU (one for the quadrotor).
+    torch.set_num_threads(decoder_config.num_threads)
     training = training or TrainingConfig()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     checkpoint_path = out_dir / "checkpoint.pt"
     log_path = out_dir / "log.csv"
-    dataset = load_plans(plans_path)
-    plans = dataset.plans
+    recorded = dataset.plans
     if training.max_plans is not None:
-        plans = plans[: training.max_plans]
-    if plans.shape[1] != model_config.plan_length:
-        raise CheckpointError(
-            f"{plans_path}: plans have {plans.shape[1]} points, the model expects "
-            f"{model_config.plan_length}"
-        )
+        recorded = recorded[: training.max_plans]
+    plans = model_plans(recorded, model_config, str(plans_path))
     signature = _run_signature(file_sha256(plans_path), model_config, decoder_config, training)
 
     torch.manual_seed(training.seed)
@@ -271,6 +291,13 @@ def train_hallucinator(
     earlier_sessions: list[dict] = []
     if resume and checkpoint_path.exists():
         state = torch.load(checkpoint_path, weights_only=False)
+        checkpoint_model = state["signature"]["model"]
+        if _describe(checkpoint_model) != _describe(signature["model"]):
+            raise CheckpointError(
+                f"{checkpoint_path}: a checkpoint of a {_describe(checkpoint_model)} "
+                f"hallucinator; {plans_path} holds {setup.description} for a "
+                f"{_describe(signature['model'])} one; use another --out or drop --resume"
+            )
         if state["signature"] != signature:
             differing = [k for k in signature if state["signature"].get(k) != signature[k]]
             raise CheckpointError(
@@ -370,6 +397,7 @@ def train_hallucinator(
         provenance={
             "plans": str(plans_path),
             "plans_sha256": signature["plans_sha256"],
+            "robot": model_config.robot,
             "max_speed": dataset.max_speed,
             "plans_seed": dataset.seed,
             "training": asdict(training),
@@ -450,8 +478,12 @@ class Hallucinator:
 def load_hallucinator(path: str | os.PathLike) -> Hallucinator:
     """Load a ``hallucinator.pt``; errors name the file and what is wrong."""
     payload = load_torch_artefact(path, HALLUCINATOR_FORMAT, "hallucinator", CheckpointError)
-    model_config = HallucinationConfig.from_dict(payload["model_config"])
-    decoder_config = EgoPlannerConfig(**payload["decoder_config"])
+    try:
+        model_config = HallucinationConfig.from_dict(payload["model_config"])
+        decoder_config = EgoPlannerConfig(**payload["decoder_config"])
+    except (TypeError, ValueError) as error:
+        raise CheckpointError(f"{path}: unusable configuration ({error})") from error
+    setup_for_robot(model_config.robot)  # a robot this code knows
     encoder = HallucinationEncoder(model_config).double()
     try:
         encoder.load_state_dict({k: v.double() for k, v in payload["state_dict"].items()})
@@ -465,18 +497,23 @@ def load_hallucinator(path: str | os.PathLike) -> Hallucinator:
 
 def evaluate_hallucinator(
     hallucinator: Hallucinator,
-    dataset: PlanDataset,
+    dataset,
     max_plans: int | None = None,
     seed: int = 0,
     batch_size: int = 64,
     progress: bool = False,
 ) -> dict:
-    """The metrics of ``lflh hallucinate eval`` over the plans of ``dataset``.
+    """The metrics of ``lflh hallucinate eval`` over the plans of ``dataset`` (a loaded
+    plans file of the hallucinator's robot).
 
     One obstacle set is sampled per plan; the decoder re-plans among it and, for the
-    baseline, without obstacles.
+    baseline, without obstacles. Errors are measured at the model's plan points (every
+    ``plan_stride``-th recorded point); cross-track errors are the part normal to the
+    plan's direction of travel (:func:`~lflh_drake.hallucination.model.plan_tangents`).
+    A set is valid when every recorded point of the plan keeps the clearance c from it.
     """
-    plans = dataset.plans if max_plans is None else dataset.plans[:max_plans]
+    recorded = dataset.plans if max_plans is None else dataset.plans[:max_plans]
+    plans = model_plans(recorded, hallucinator.encoder.config, "plans")
     data = PlanTensors.from_plans(plans)
     planner = EgoPlanner(hallucinator.decoder_config)
     config = hallucinator.encoder.config
@@ -501,21 +538,19 @@ def evaluate_hallucinator(
             )
             both = (valid.bool() & base_valid.bool()).numpy()
             failed += int((~both).sum())
-            yaw = batch.plans[:, :, 2]
+            tangents = plan_tangents(batch.plans)
             target = batch.target_positions
             for key, estimate in (("recon", positions), ("base", base_positions)):
                 error = (estimate - target).pow(2).sum(-1)[both]
                 sums[key] += float(error.sum())
-                cross = cross_track_errors(estimate, target, yaw)[both]
+                cross = cross_track_errors(estimate, target, tangents)[both]
                 sums[f"{key}_cross"] += float(cross.pow(2).sum())
             points += int(both.sum()) * target.shape[1]
             solved += int(both.sum())
-            for plan, plan_centers, plan_axes in zip(
-                batch.plans.numpy(), centers.numpy(), semi_axes.numpy(), strict=True
-            ):
-                obstacles = Obstacles2D.ellipses(plan_centers[:, :2], plan_axes[:, :2])
-                clearance = signed_distance_to_obstacles(plan[:, :2], obstacles).min()
-                valid_sets += bool(clearance >= config.clearance)
+            index = slice(start, start + len(batch))
+            recorded_points = plan_positions(torch.as_tensor(recorded[index], dtype=torch.float64))
+            clearance = ellipse_distances(recorded_points, centers, semi_axes).amin(dim=(1, 2))
+            valid_sets += int((clearance >= config.clearance).sum())
     if points == 0:
         raise RuntimeError("every decoder solve failed; no metrics can be computed")
     return {
