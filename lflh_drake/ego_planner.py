@@ -876,8 +876,12 @@ class EgoPairSolver:
 
     Q_0 .. Q_2 (start position, velocity, acceleration) and Q_{n-3} .. Q_{n-1} (end state)
     are given, as in Ego-Planner's optimiser. With the pairs fixed every term is convex and
-    Js is positive definite on the free points, so there is one minimum; SQP with the
-    exact Hessian (``qrqp``) reaches it in a few Newton steps. The knot span and lc are
+    C2, and Js is positive definite on the free points, so there is one minimum; Newton's
+    method with the exact Hessian and a backtracking (Armijo) line search reaches it in a
+    few steps, until the gradient's largest entry is below ``config.tolerance``. The
+    Newton steps run in numpy on one CasADi Function of the cost, gradient and Hessian
+    (~0.05 ms a step for 20 free points, where CasADi's ``sqpmethod`` with ``qrqp`` spent
+    ~0.3 ms on its QP and bookkeeping for the same step). The knot span and lc are
     parameters (time re-allocation stretches the knots, a colliding result doubles lc),
     so one CasADi Function per number of control points n serves every solve; they are
     built on first use (~40 ms) and cached for the process.
@@ -893,6 +897,7 @@ class EgoPairSolver:
             raise ValueError(f"pair_slots must be an integer >= 1, got {pair_slots}")
         self._config = config
         self._slots = int(pair_slots)
+        self._buffers: dict[int, _NewtonBuffers] = {}
 
     @property
     def config(self) -> EgoPlannerConfig:
@@ -936,22 +941,12 @@ class EgoPairSolver:
             collision_weight,
         )
         parameters = ca.vertcat(pins, knot_span, collision_weight, *bases, *directions, *masks)
-        evaluate = ca.Function("ego_pairs_evaluate", [x, parameters], [cost, ca.gradient(cost, x)])
-        options = {
-            "qpsol": "qrqp",
-            "qpsol_options": {"print_iter": False, "print_header": False},
-            "print_time": False,
-            "print_header": False,
-            "print_iteration": False,
-            "print_status": False,
-            "tol_du": config.tolerance,
-            "tol_pr": config.tolerance,
-            "max_iter": config.max_iterations,
-            "max_iter_ls": 30,
-            "error_on_fail": False,
-        }
-        solver = ca.nlpsol("ego_pairs", "sqpmethod", {"x": x, "p": parameters, "f": cost}, options)
-        return solver, evaluate
+        hessian, gradient = ca.hessian(cost, x)
+        newton = ca.Function(
+            "ego_pairs_newton", [x, parameters], [cost, gradient, ca.densify(hessian)]
+        )
+        evaluate = ca.Function("ego_pairs_evaluate", [x, parameters], [cost, gradient])
+        return newton, evaluate
 
     def prepare(self, counts: Iterable[int]) -> None:
         """Build the Functions for these numbers of control points now (~40 ms each)."""
@@ -1044,22 +1039,121 @@ class EgoPairSolver:
             control_points, knot_span, pair_points, pair_directions, pair_mask, collision_weight
         )
         n, dim = control_points.shape[0], self._config.dim
-        solver, evaluate = self._functions_for(n)
-        success, iterations = False, 0
-        free = x
+        buffers = self._buffers.get(n)
+        if buffers is None:
+            buffers = self._buffers[n] = _NewtonBuffers(*self._functions_for(n))
         try:
-            result = solver(x0=x, p=parameters)
-            candidate = np.asarray(result["x"]).ravel()
-            stats = solver.stats()
-            if np.all(np.isfinite(candidate)):
-                free, success = candidate, bool(stats["success"])
-            iterations = int(stats.get("iter_count", 0))
+            free, cost, success, iterations = self._minimise(buffers, x, parameters)
         except RuntimeError:
-            pass  # an evaluation error inside CasADi: report the warm start as failed
+            # An evaluation error inside CasADi: report the warm start as failed.
+            free, success, iterations = x, False, 0
+            cost = buffers.cost(x, parameters)
         solved = np.array(control_points, dtype=np.float64)
         solved[3 : n - 3] = free.reshape(n - 6, dim)
-        cost = float(result["f"]) if success else float(evaluate(free, parameters)[0])
         return PairSolution(solved, float(knot_span), success, iterations, cost)
+
+    # Armijo's sufficient-decrease fraction and the most step halvings per Newton step.
+    _ARMIJO = 1e-4
+    _MAX_HALVINGS = 30
+
+    def _minimise(
+        self, buffers: _NewtonBuffers, x: np.ndarray, parameters: np.ndarray
+    ) -> tuple[np.ndarray, float, bool, int]:
+        """Damped Newton on the (smooth, convex) cost: (x, cost, converged, iterations).
+
+        Converged when the gradient's largest entry is <= ``config.tolerance``. The full
+        step is taken when it decreases the cost enough (Armijo) or when the decrease it
+        promises is below the cost's rounding; otherwise it is halved. A step that no
+        halving makes decrease the cost, or that leads to a non-finite gradient, ends the
+        search unconverged at the last good iterate.
+        """
+        tolerance = self._config.tolerance
+        cost, gradient, hessian = buffers.newton(x, parameters)
+        if not np.isfinite(cost):
+            raise RuntimeError("the pair cost is not finite at the warm start")
+        for iteration in range(self._config.max_iterations):
+            if np.abs(gradient).max() <= tolerance:
+                return x, cost, True, iteration
+            step = self._newton_step(hessian, gradient)
+            slope = float(gradient @ step)
+            if not slope < 0.0:
+                return x, cost, False, iteration
+            trial = x + step
+            trial_cost, trial_gradient, trial_hessian = buffers.newton(trial, parameters)
+            negligible = -slope < 1e-13 * (1.0 + abs(cost))
+            if not (trial_cost <= cost + self._ARMIJO * slope or negligible):
+                t = 0.5
+                for _ in range(self._MAX_HALVINGS):
+                    trial = x + t * step
+                    # NaN fails the test too, and the step halves again.
+                    if buffers.cost(trial, parameters) <= cost + self._ARMIJO * t * slope:
+                        break
+                    t *= 0.5
+                else:
+                    return x, cost, False, iteration
+                trial_cost, trial_gradient, trial_hessian = buffers.newton(trial, parameters)
+            if not (np.isfinite(trial_cost) and np.all(np.isfinite(trial_gradient))):
+                return x, cost, False, iteration
+            x, cost, gradient, hessian = trial, trial_cost, trial_gradient, trial_hessian
+        converged = bool(np.abs(gradient).max() <= tolerance)
+        return x, cost, converged, self._config.max_iterations
+
+    @staticmethod
+    def _newton_step(hessian: np.ndarray, gradient: np.ndarray) -> np.ndarray:
+        """-H^-1 g; where that is no descent direction (H not numerically positive
+        definite), H shifted by a growing multiple of the identity."""
+        try:
+            step = np.linalg.solve(hessian, -gradient)
+            if gradient @ step < 0.0:
+                return step
+        except np.linalg.LinAlgError:
+            pass
+        scale = max(float(np.abs(np.diag(hessian)).max()), 1e-12)
+        identity = np.eye(hessian.shape[0])
+        shift = 1e-10 * scale
+        for _ in range(40):
+            try:
+                np.linalg.cholesky(hessian + shift * identity)
+            except np.linalg.LinAlgError:
+                shift *= 4.0
+                continue
+            return np.linalg.solve(hessian + shift * identity, -gradient)
+        return -gradient / scale
+
+
+class _NewtonBuffers:
+    """The pair solver's Functions evaluated on numpy memory (CasADi's ``buffer``): no
+    conversion of arguments and results, ~60 us a Newton evaluation where a plain call
+    spends ~200 us converting ~500 parameters and a dense Hessian."""
+
+    def __init__(self, newton: ca.Function, evaluate: ca.Function) -> None:
+        size = newton.size1_in(0)
+        self._x = np.zeros(size)
+        self._p = np.zeros(newton.size1_in(1))
+        self._f = np.zeros(1)
+        self._g = np.zeros(size)
+        self._h = np.zeros((size, size))
+        self._newton_buffer, self._newton_eval = newton.buffer()
+        self._cost_buffer, self._cost_eval = evaluate.buffer()
+        self._scratch = np.zeros(size)
+        for buffer in (self._newton_buffer, self._cost_buffer):
+            buffer.set_arg(0, memoryview(self._x))
+            buffer.set_arg(1, memoryview(self._p))
+            buffer.set_res(0, memoryview(self._f))
+        self._newton_buffer.set_res(1, memoryview(self._g))
+        self._newton_buffer.set_res(2, memoryview(self._h))
+        self._cost_buffer.set_res(1, memoryview(self._scratch))
+
+    def newton(self, x: np.ndarray, parameters: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Cost, gradient (copies) and Hessian (symmetric, a copy) at x."""
+        self._x[:], self._p[:] = x, parameters
+        self._newton_eval()
+        return float(self._f[0]), self._g.copy(), self._h.copy()
+
+    def cost(self, x: np.ndarray, parameters: np.ndarray) -> float:
+        self._x[:], self._p[:] = x, parameters
+        self._cost_eval()
+        return float(self._f[0])
 
 
 def _positive_definite(hessian: np.ndarray) -> np.ndarray:

@@ -188,3 +188,32 @@ def test_solvers_with_equal_settings_share_their_functions(solver):
     assert other._functions_for(9) is not solver._functions_for(9)
     with pytest.raises(ValueError, match="integers >= 7"):
         twin.prepare([6])
+
+
+def test_newton_solve_matches_casadi_sqpmethod(solver):
+    # An independent solver on the same cost: CasADi's SQP with qrqp.
+    control, ts = straight_problem(18)
+    rng = np.random.default_rng(3)
+    control[3:-3] += rng.normal(scale=0.3, size=control[3:-3].shape)
+    n = control.shape[0]
+    points, directions, mask = np.zeros((n, 2, 3)), np.zeros((n, 2, 3)), np.zeros((n, 2))
+    points[4:12, 0] = control[4:12] + [0.0, 0.4, 0.1]
+    directions[4:12, 0] = np.array([0.0, -1.0, 0.3]) / np.hypot(1.0, 0.3)
+    mask[4:12, 0] = 1.0
+    points[7:10, 1] = control[7:10] + [0.0, -0.6, 0.0]
+    directions[7:10, 1] = [0.0, 1.0, 0.0]  # squeezed from both sides
+    mask[7:10, 1] = 1.0
+    solution = solver.solve(control, ts, points, directions, mask, collision_weight=2.0)
+    assert solution.success and 1 <= solution.iterations < 30
+    x, parameters = solver._pack(control, ts, points, directions, mask, 2.0)
+    evaluate = solver._functions_for(n)[1]
+    xs, ps = ca.MX.sym("x", x.size), ca.MX.sym("p", parameters.size)
+    options = {"qpsol": "qrqp", "print_time": False, "print_iteration": False}
+    options |= {"print_header": False, "print_status": False, "tol_du": 1e-12}
+    options |= {"qpsol_options": {"print_iter": False, "print_header": False}}
+    reference = ca.nlpsol("sqp", "sqpmethod", {"x": xs, "p": ps, "f": evaluate(xs, ps)[0]}, options)
+    expected = np.asarray(reference(x0=x, p=parameters)["x"]).reshape(n - 6, 3)
+    np.testing.assert_allclose(solution.control_points[3:-3], expected, atol=1e-7)
+    assert solution.cost == pytest.approx(
+        solver.evaluate(solution.control_points, ts, points, directions, mask, 2.0)[0], rel=1e-12
+    )
