@@ -144,7 +144,8 @@ def footprint_hits(
     """(K,) whether each ellipse comes within ``margin`` of the box swept along ``poses``.
 
     The swept box is the footprint padded by ``margin`` on every side at each pose (x, y,
-    yaw) of ``poses`` (P, 3), as the safety check pads it. An ellipse hits if its outline
+    yaw) of ``poses`` (P, 3), as the safety check pads it (a plan's poses are 0.02 s
+    apart: at most 4 cm at 2 m/s). An ellipse hits if its outline
     (points :data:`_OUTLINE_SPACING` apart, the box padded by half of that more) enters a
     box or a box's centre lies inside it (the ellipse covers the box). Conservative: it
     may flag an ellipse up to half the spacing farther than ``margin``, never miss one.
