@@ -30,6 +30,7 @@ Every random number comes from (seed, trial): the forest (seed + trial) and the 
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -48,6 +49,7 @@ from lflh_drake.forests import Forest, resolve_forest
 from lflh_drake.io import replay_meshcat
 from lflh_drake.metrics import success_weighted_path_length
 from lflh_drake.robots import QUADROTOR, QuadrotorConfig
+from lflh_drake.systems.depth_camera import DepthCamera
 from lflh_drake.systems.goal_sequence import GoalSequence
 from lflh_drake.systems.oracle_planner import OraclePlanner
 from lflh_drake.systems.quadrotor import QuadrotorHandles, add_quadrotor
@@ -69,6 +71,7 @@ PATH_RESOLUTION = 0.05  # m, the grid of the shortest paths (its error: uav/path
 GOAL_CHECK_PERIOD = 0.01  # s, how often arrival is checked
 STATE_LOG_PERIOD = 0.04  # s, the logged trajectory (replays, plots)
 _GOAL_STREAM = 1  # the goals' random stream, beside the forest's
+DEFAULT_LFLH_WEIGHTS = "quadrotor-2.0"  # the shipped planner ``--planner lflh`` flies
 
 
 def oracle_planner(wiring: PlannerWiring) -> OutputPort:
@@ -81,12 +84,25 @@ def oracle_planner(wiring: PlannerWiring) -> OutputPort:
     return planner.GetOutputPort("reference")
 
 
-def lflh_planner(wiring: PlannerWiring) -> OutputPort:
-    """The learned quadrotor planner: not available yet (it comes with the next issue)."""
-    raise ValueError(
-        "the learned quadrotor planner is not available yet (it comes with the next issue); "
-        "use --planner ego"
+def lflh_planner(wiring: PlannerWiring, weights: str = DEFAULT_LFLH_WEIGHTS) -> OutputPort:
+    """The learned planner f_theta (:class:`DepthLfLHPlanner`, ``weights`` a file or a
+    shipped name) on its own depth camera, of the preset its network was trained on,
+    rendering the forest at the camera's rate; each frame is checked at the camera pose
+    it was taken from."""
+    from lflh_drake.systems.depth_lflh_planner import DepthLfLHPlanner  # torch: only here
+
+    planner = wiring.builder.AddNamedSystem(
+        "lflh_planner", DepthLfLHPlanner.from_weights(weights, robot=wiring.quadrotor)
     )
+    camera = wiring.builder.AddNamedSystem(
+        "depth_camera", DepthCamera(planner.camera, wiring.forest.obstacles, seed=wiring.seed)
+    )
+    wiring.builder.Connect(wiring.state, camera.GetInputPort("state"))
+    wiring.builder.Connect(camera.GetOutputPort("depth_image"), planner.GetInputPort("depth_image"))
+    wiring.builder.Connect(camera.GetOutputPort("X_WC"), planner.GetInputPort("X_WC"))
+    wiring.builder.Connect(wiring.state, planner.GetInputPort("state"))
+    wiring.builder.Connect(wiring.goal, planner.GetInputPort("goal"))
+    return planner.GetOutputPort("reference")
 
 
 # The planners of ``lflh uav evaluate --planner``.
@@ -95,6 +111,16 @@ EVALUATION_PLANNERS: dict[str, PlannerFactory] = {
     "lflh": lflh_planner,
     "oracle": oracle_planner,
 }
+
+
+def evaluation_planner(name: str, weights: str | None = None) -> PlannerFactory:
+    """The factory of ``--planner name`` (``weights``: the LfLH planner's, default
+    :data:`DEFAULT_LFLH_WEIGHTS`); a picklable module-level callable."""
+    if name not in EVALUATION_PLANNERS:
+        raise ValueError(f"unknown planner '{name}', expected one of {sorted(EVALUATION_PLANNERS)}")
+    if name == "lflh":
+        return functools.partial(lflh_planner, weights=weights or DEFAULT_LFLH_WEIGHTS)
+    return EVALUATION_PLANNERS[name]
 
 
 @dataclass(frozen=True)
@@ -147,6 +173,7 @@ class UavHandles:
     goals: GoalSequence
     state_log: VectorLogSink
     planner: System | None  # the subsystem with a ``status`` output (Ego-Planner's), if any
+    branch_log: VectorLogSink | None = None  # the planner's ``branch`` output, if it has one
 
 
 def build_closed_loop_uav(
@@ -185,6 +212,14 @@ def build_closed_loop_uav(
         )
     )
     builder.Connect(reference, controller.GetInputPort("reference"))
+    # A planner with a ``branch`` output (the LfLH planner's FlightBranch) is logged once
+    # per planning step, as the Jackal's LfLHPlanner is.
+    source = reference.get_system()
+    branch_log = None
+    if source.HasOutputPort("branch"):
+        branch_log = LogVectorOutput(
+            source.GetOutputPort("branch"), builder, getattr(source, "period", 0.1)
+        )
     state_log = LogVectorOutput(quadrotor.state_output, builder, STATE_LOG_PERIOD)
     builder.ExportOutput(quadrotor.state_output, "state")
     builder.ExportOutput(sequence.GetOutputPort("goal"), "goal")
@@ -195,6 +230,7 @@ def build_closed_loop_uav(
         goals=sequence,
         state_log=state_log,
         planner=next((s for s in diagram.GetSystems() if s.HasOutputPort("status")), None),
+        branch_log=branch_log,
     )
     return diagram, handles
 
@@ -210,6 +246,9 @@ class TrialResult:
     wall_s: float
     planner_status: dict = field(default_factory=dict)
     states: np.ndarray = field(default_factory=lambda: np.zeros((0, 13)))  # t, 12-state
+    # share_steps_<branch> / share_distance_<branch> of the FlightBranch values (the LfLH
+    # planner's; empty for planners without branches)
+    branch_shares: dict[str, float] = field(default_factory=dict)
 
     def to_row(self) -> dict:
         """The trial's ``results.csv`` row (see :mod:`lflh_drake.uav.evaluation`)."""
@@ -236,6 +275,8 @@ class TrialResult:
             "planning_steps": self.planner_status.get("num_replans"),
             "planning_failures": self.planner_status.get("num_failures"),
             "emergency_stops": self.planner_status.get("num_emergency_stops"),
+            "planning_ms_per_step": self.planner_status.get("planning_ms_per_step", math.nan),
+            **self.branch_shares,
             "error": "",
         }
 
@@ -268,13 +309,37 @@ def _coordinate(point: np.ndarray | None, axis: int) -> float:
 
 
 def _planner_status(handles: UavHandles, context: Context) -> dict:
-    """The planner's counters from its ``status`` output (Ego-Planner's), if it has one."""
+    """The planner's counters from its ``status`` output (Ego-Planner's, the LfLH
+    planner's), if it has one, and ``planning_ms_per_step``: the planner's CPU time per
+    10 Hz planning step (Ego-Planner: its depth fusion, checks and replans, over its
+    replans; LfLH: image to points, f_theta and the check, over its steps)."""
     planner = handles.planner
     if planner is None:
         return {}
-    status = planner.GetOutputPort("status").Eval(planner.GetMyContextFromRoot(context))
+    planner_context = planner.GetMyContextFromRoot(context)
+    status = planner.GetOutputPort("status").Eval(planner_context)
     names = ("num_replans", "num_failures", "num_emergency_stops")
-    return {name: getattr(status, name) for name in names if hasattr(status, name)}
+    counters = {name: getattr(status, name) for name in names if hasattr(status, name)}
+    seconds, steps = math.nan, 0
+    if hasattr(status, "planning_time_s"):
+        seconds, steps = status.planning_time_s, status.num_replans
+    elif hasattr(planner, "flight") and planner.flight(planner_context) is not None:
+        times = planner.flight(planner_context).times
+        seconds, steps = times.fusion + times.check + times.replan, times.replans
+    counters["planning_ms_per_step"] = 1000.0 * seconds / steps if steps else math.nan
+    return counters
+
+
+def _branch_shares(handles: UavHandles, context: Context, states: np.ndarray) -> dict:
+    if handles.branch_log is None:
+        return {}
+    from lflh_drake.diagrams.closed_loop_ugv import branch_shares
+    from lflh_drake.uav.safety import FlightBranch
+
+    log = handles.branch_log.FindLog(context)
+    return branch_shares(
+        log.sample_times(), log.data()[0], states, FlightBranch, position_columns=slice(1, 4)
+    )
 
 
 def _initial_state(start: np.ndarray, facing: np.ndarray) -> np.ndarray:
@@ -338,12 +403,7 @@ def run_trial(
         settings.goal_clearance,
     )
     if planner_factory is None:
-        if settings.planner not in EVALUATION_PLANNERS:
-            raise ValueError(
-                f"unknown planner '{settings.planner}', expected one of "
-                f"{sorted(EVALUATION_PLANNERS)}"
-            )
-        planner_factory = EVALUATION_PLANNERS[settings.planner]
+        planner_factory = evaluation_planner(settings.planner, settings.weights)
     meshcat = None
     if record_html is not None:
         meshcat = _replay_meshcat()
@@ -405,6 +465,7 @@ def run_trial(
         wall_s=time.perf_counter() - started,
         planner_status=_planner_status(handles, context),
         states=states,
+        branch_shares=_branch_shares(handles, context, states),
     )
 
 

@@ -411,7 +411,10 @@ def test_a_dead_worker_is_a_row_not_a_loss():
 def test_bad_input_exits_2_with_one_line(small_forest_file, tmp_path, capsys):
     base = ["uav", "evaluate", "--out", str(tmp_path / "e"), "--trials", "1"]
     for argv, message in (
-        (["--planner", "lflh"], "not available yet"),
+        (
+            ["--planner", "lflh", "--weights", str(tmp_path / "none.pt")],
+            "is neither a planner file nor a shipped planner",
+        ),
         (["--planner", "oracle", "--weights", "w.pt"], "--weights applies to --planner lflh"),
         (["--planner", "oracle", "--forest", str(tmp_path / "none.npz")], "no such forest"),
         (["--planner", "oracle", "--forest", "lflh", "--max-minutes", "0"], "max_minutes"),

@@ -108,10 +108,17 @@ def add_collect_parser(uav_verbs: argparse._SubParsersAction) -> argparse.Argume
 
 def _uav_verb_adders() -> list[VerbAdder]:
     """Every ``uav`` sub-verb, one adder each (imported here, so ``lflh`` starts fast)."""
+    from lflh_drake.uav.compare import add_compare_parser
     from lflh_drake.uav.evaluation import add_evaluate_parser
     from lflh_drake.uav.learning_commands import add_planner_parser, add_synthesize_parser
 
-    return [add_collect_parser, add_evaluate_parser, add_synthesize_parser, add_planner_parser]
+    return [
+        add_collect_parser,
+        add_evaluate_parser,
+        add_synthesize_parser,
+        add_planner_parser,
+        add_compare_parser,
+    ]
 
 
 def uav_subparsers(uav: argparse.ArgumentParser) -> argparse._SubParsersAction:

@@ -6,7 +6,11 @@ seed S + k until it collides or the cap is hit), in parallel worker processes, a
 ``DIR/results.csv``
     one row per trial, appended (flushed and fsynced) as trials finish: columns
     :data:`RESULT_COLUMNS`; ``end`` is ``collision``, ``cap`` or ``error`` (a trial
-    whose simulation raised: its message is in ``error``).
+    whose simulation raised: its message is in ``error``). ``planning_ms_per_step`` is
+    the planner's CPU time per 10 Hz planning step (Ego-Planner: depth fusion, checks and
+    replans; LfLH: image to points, f_theta, the check); for ``--planner lflh``,
+    ``share_steps_<branch>`` / ``share_distance_<branch>`` are the fractions of planning
+    steps and of distance flown in each :class:`~lflh_drake.uav.safety.FlightBranch`.
 ``DIR/goals.csv``
     one row per goal attempted: columns :data:`GOAL_COLUMNS`. ``shortest_m`` is l_i, the
     shortest path of the body sphere from where the goal was issued to where it first
@@ -17,7 +21,8 @@ seed S + k until it collides or the cap is hit), in parallel worker processes, a
 ``DIR/summary.json``
     written atomically at the end (:func:`summarize_trials`): survival time and distance
     (mean and population std over the trials that did not raise), SPL over all counted
-    goals, the counts, the settings and the wall time.
+    goals, planning time per step, mean branch shares, the counts, the settings and the
+    wall time.
 ``DIR/settings.json``
     the evaluation's settings; a later run into the same DIR must agree on them (more
     trials are fine).
@@ -46,6 +51,7 @@ import numpy as np
 
 from lflh_drake import runs
 from lflh_drake.forests import FOREST_PRESETS
+from lflh_drake.uav.safety import FLIGHT_BRANCH_SHARE_COLUMNS
 
 RESULT_COLUMNS = (
     "trial",
@@ -68,6 +74,8 @@ RESULT_COLUMNS = (
     "planning_steps",
     "planning_failures",
     "emergency_stops",
+    "planning_ms_per_step",
+    *FLIGHT_BRANCH_SHARE_COLUMNS,
     "error",
 )
 RESULTS_SCHEMA = runs.RowSchema(
@@ -98,6 +106,8 @@ RESULTS_SCHEMA = runs.RowSchema(
             "collision_z",
             "wall_s",
             "real_time_factor",
+            "planning_ms_per_step",
+            *FLIGHT_BRANCH_SHARE_COLUMNS,
         }
     ),
     required_unless_error=("end", "survival_time_s"),
@@ -198,13 +208,20 @@ def _mean_std(values: Sequence[float]) -> dict:
     return {"mean": float(values.mean()), "std": float(values.std())}
 
 
+def _finite(rows: Sequence[dict], column: str) -> list[float]:
+    values = [row.get(column) for row in rows]
+    return [float(v) for v in values if v is not None and math.isfinite(v)]
+
+
 def summarize_trials(results: Sequence[dict], goals: dict[int, list[dict]]) -> dict:
     """The Table III row of trial ``results`` (one row per trial) and their ``goals``.
 
     Survival time and distance: mean and population std over the trials that did not
     raise; SPL: :func:`~lflh_drake.metrics.success_weighted_path_length` over every
     counted goal of those trials (``spl``), and the mean of the trials' own SPLs
-    (``spl_trial_mean``, over trials with a counted goal). Errors are counted apart.
+    (``spl_trial_mean``, over trials with a counted goal); ``planning_ms_per_step`` and
+    each branch share (``branch_shares``): means over the trials that have them. Errors
+    are counted apart.
     """
     from lflh_drake.metrics import success_weighted_path_length
 
@@ -230,6 +247,12 @@ def summarize_trials(results: Sequence[dict], goals: dict[int, list[dict]]) -> d
         "goals_attempted": sum(len(goals.get(row["trial"], [])) for row in flown),
         "goals_counted": len(counted),
         "goals_reached": sum(bool(g["success"]) for g in counted),
+        "planning_ms_per_step": _mean_std(_finite(flown, "planning_ms_per_step")),
+        "branch_shares": {
+            column: float(np.mean(values))
+            for column in FLIGHT_BRANCH_SHARE_COLUMNS
+            if (values := _finite(flown, column))
+        },
     }
     summary["table_iii"] = format_table_row(summary)
     return summary
@@ -342,10 +365,10 @@ def _forest_identity(forest: str | Path) -> tuple[str, str | None]:
 def _check_planner(template, planner_factory: Callable | None) -> None:
     """Build trial 0's diagram once here, so that a planner that cannot be built (not
     available yet, missing parts, bad weights) fails before any trial, in one line."""
-    from lflh_drake.diagrams.closed_loop_uav import EVALUATION_PLANNERS, build_closed_loop_uav
+    from lflh_drake.diagrams.closed_loop_uav import build_closed_loop_uav, evaluation_planner
 
     forest = template.load_forest()
-    factory = planner_factory or EVALUATION_PLANNERS[template.planner]
+    factory = planner_factory or evaluation_planner(template.planner, template.weights)
     try:
         build_closed_loop_uav(forest, np.array([forest.start]), factory, robot=template.quadrotor)
     except Exception as error:  # noqa: BLE001 - shown to the user as one line
@@ -372,14 +395,16 @@ def evaluate_uav(
     """Fly ``trials`` trials, write ``out_dir``'s files and return the summary.
 
     Args:
-        planner: ``"ego"``, ``"lflh"`` (not available yet) or ``"oracle"`` (the true
-            forest's shortest path: a harness check); ignored with ``planner_factory``.
+        planner: ``"ego"``, ``"lflh"`` (the learned planner f_theta with its check) or
+            ``"oracle"`` (the true forest's shortest path: a harness check); ignored
+            with ``planner_factory``.
         forest: a preset (trial k flies in its forest of seed ``seed + k``) or a forest
             file (every trial in it; the goals differ).
         trials, seed: trials 0 .. trials - 1, seeded ``seed + k``.
         max_minutes: the cap, in simulated minutes.
         workers: worker processes (``spawn``); 1 runs in this process.
-        weights: the LfLH planner's weights (``--planner lflh`` only).
+        weights: the LfLH planner's weights, a file or a shipped name (``--planner
+            lflh`` only; default ``quadrotor-2.0``).
         record: write a Meshcat replay of every trial under ``out_dir/replays``.
         planner_factory: a custom planner, a picklable module-level
             :data:`~lflh_drake.diagrams.uav_collection.PlannerFactory`.
@@ -474,7 +499,8 @@ def evaluate_uav(
 
 
 def format_summary(summary: dict) -> str:
-    """Two lines: the Table III cells, then the counts."""
+    """The Table III cells, the counts, then (where known) the planning time per step and
+    the branch shares."""
     ends = summary["ends"]
     first = f"{summary['trials']} trials: {summary['table_iii']}"
     second = (
@@ -482,7 +508,22 @@ def format_summary(summary: dict) -> str:
         f"goals reached {summary['goals_reached']} of {summary['goals_counted']} counted "
         f"({summary['goals_attempted']} attempted)"
     )
-    return f"{first}\n{second}"
+    lines = [first, second]
+    planning = summary.get("planning_ms_per_step") or {}
+    if planning.get("mean") is not None:
+        lines.append(
+            f"planning {planning['mean']:.2f} ± {planning['std']:.2f} ms CPU per 10 Hz step"
+        )
+    shares = summary.get("branch_shares") or {}
+    for kind, what in (("steps", "planning steps"), ("distance", "distance")):
+        parts = [
+            f"{key.removeprefix(f'share_{kind}_')} {100.0 * value:.1f} %"
+            for key, value in shares.items()
+            if key.startswith(f"share_{kind}_") and value > 0.0
+        ]
+        if parts:
+            lines.append(f"share of {what}: " + ", ".join(parts))
+    return "\n".join(lines)
 
 
 def run_uav_evaluate(args: argparse.Namespace) -> int:
@@ -532,10 +573,15 @@ def add_evaluate_parser(uav_verbs: argparse._SubParsersAction) -> argparse.Argum
         "--planner",
         required=True,
         choices=PLANNER_CHOICES,
-        help="ego (Ego-Planner on its depth camera), lflh (not available yet) or oracle "
-        "(the true forest's shortest path: a harness check)",
+        help="ego (Ego-Planner on its depth camera), lflh (the learned planner on its depth "
+        "camera) or oracle (the true forest's shortest path: a harness check)",
     )
-    parser.add_argument("--weights", default=None, metavar="W", help="LfLH planner weights")
+    parser.add_argument(
+        "--weights",
+        default=None,
+        metavar="W",
+        help="LfLH planner weights: a file or a shipped name (default quadrotor-2.0)",
+    )
     parser.add_argument(
         "--forest",
         default="lflh",

@@ -1,0 +1,401 @@
+"""How the learned quadrotor planner is deployed: the HLSD-style check and the recoveries.
+
+The paper checks f_theta's plans as HLSD does for the Jackal (section IV-B); the authors'
+deployment stops and rotates when the depth image shows a collision within 1 s (field
+notes sec. 3). Here, every 10 Hz planning step:
+
+1. f_theta's plan (a cubic B-spline in W, absolute time) is sampled over its first
+   ``horizon`` s (1 s) at most ``max_sample_spacing`` m apart, and the body sphere
+   (``QuadrotorConfig.collision_radius`` + ``margin``) at each sample is tested against
+   the points of the current depth image, the ground and the ceiling
+   (:func:`first_collision_time`); samples away from the body must lie in the camera's
+   view (:func:`in_view`): what the image does not show is not known to be free;
+2. clear: the plan is flown (:attr:`FlightBranch.NETWORK`); else the body brakes to rest
+   at the controller's acceleration limit (:func:`braking_plan`, ``STOP``);
+3. at rest, it turns on small arcs (:func:`arc_plan`, ``TURN``: the SE(3) controller
+   yaws toward the direction of flight, so an arc turns the camera; a quadrotor flown
+   this way cannot turn in place), toward the goal's side first, each arc checked like
+   a plan, until f_theta's plan on the new image is clear. When neither side's arc is
+   clear, the body backs off on an arc behind it (``BACK``: out of the camera's view, so
+   unchecked; it came from there).
+
+f_theta is asked at every step, also while braking or turning, so the first clear plan
+ends a recovery. :func:`decide_flight` is the whole state machine; the system that
+calls it is :class:`lflh_drake.systems.depth_lflh_planner.DepthLfLHPlanner`.
+
+Units: m, s, rad; positions and points in W.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from lflh_drake import bspline
+from lflh_drake.robots import DepthCameraConfig
+
+if TYPE_CHECKING:
+    from pydrake.math import RigidTransform
+
+    from lflh_drake.navigation.ego_local_planner import LocalPlan
+
+
+class FlightBranch(IntEnum):
+    """What the deployed quadrotor planner flies after one planning step."""
+
+    NETWORK = 0  # f_theta's plan, checked clear over the horizon
+    STOP = 1  # braking to rest: f_theta's plan was predicted to collide within the horizon
+    TURN = 2  # a small checked arc that turns the camera, until f_theta's plan clears
+    BACK = 3  # no arc was clear: backing off on an arc the way the body came (unchecked)
+
+    @property
+    def label(self) -> str:
+        """The branch's name in results columns (``share_steps_<label>``)."""
+        return self.name.lower()
+
+
+FLIGHT_BRANCH_SHARE_COLUMNS = tuple(
+    f"share_{kind}_{branch.label}" for kind in ("steps", "distance") for branch in FlightBranch
+)
+"""Results columns: the fraction of planning steps, then of distance, in each branch."""
+
+
+class FlightMode(IntEnum):
+    """What the state machine is committed to between planning steps."""
+
+    DRIVE = 0
+    STOPPING = 1
+    TURNING = 2
+
+
+@dataclass(frozen=True)
+class FlightSafetyConfig:
+    """Every number of the deployment around f_theta (m, s, rad)."""
+
+    # False: f_theta's plan is flown as is, every step (no check, no recovery).
+    check: bool = True
+    horizon: float = 1.0  # s of plan checked: "a collision within 1 s" (the authors)
+    # m between checked body centres: the union of the spheres then leaves at most
+    # r - sqrt(r^2 - (spacing / 2)^2) (2 mm at r = 0.25 m) of the swept volume unchecked.
+    max_sample_spacing: float = 0.05
+    # m added to the body sphere: the SE(3) controller's tracking error (1.5 cm on
+    # Ego-Planner's plans) plus the image's pixel spacing (5 cm at 5 m for 160 x 120).
+    margin: float = 0.05
+    # m: the ground and Ego-Planner's virtual ceiling, which its map holds as obstacles
+    # (the image does not show the ground under the body); None: not checked.
+    ground_height: float | None = 0.0
+    ceiling_height: float | None = 2.9
+    # True: a checked position farther than ``blind_reach`` from the body must lie in the
+    # camera's view (the frustum of its pixel centres, within its range): what the image
+    # does not show is not known to be free. The camera sits at the body's centre, the
+    # view's apex, so only drift about where the body is now is exempt: a plan creeping
+    # sideways at a few cm/s otherwise slid the body into a pillar beside it.
+    require_seen: bool = True
+    blind_reach: float = 0.05  # m
+    stop_speed: float = 0.1  # m/s: below it the body counts as at rest (STOP ends)
+    arc_radius: float = 0.3  # m
+    arc_angle: float = float(np.deg2rad(60.0))  # rad swept by one arc
+    arc_speed: float = 0.5  # m/s, the peak speed on an arc
+    knot_span: float = 0.1  # s of the braking and arc B-splines
+
+    def __post_init__(self) -> None:
+        positive = (
+            "horizon",
+            "max_sample_spacing",
+            "stop_speed",
+            "arc_radius",
+            "arc_angle",
+            "arc_speed",
+            "knot_span",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0.0:
+                raise ValueError(
+                    f"FlightSafetyConfig.{name} must be > 0, got {getattr(self, name)}"
+                )
+        if not self.margin >= 0.0:
+            raise ValueError(f"FlightSafetyConfig.margin must be >= 0, got {self.margin}")
+
+
+@dataclass(frozen=True)
+class FlightDeploymentState:
+    """The state machine's memory between planning steps: the mode, the turn's side
+    (+1 left, -1 right; kept while a recovery lasts so that a goal straight behind does
+    not flip it) and the braking or arc plan being flown (None in DRIVE)."""
+
+    mode: FlightMode = FlightMode.DRIVE
+    turn_sign: float = 1.0
+    recovery: LocalPlan | None = None
+
+
+@dataclass(frozen=True)
+class FlightDecision:
+    """One planning step: what to fly, why, and the memory for the next step.
+    ``collision_time`` is f_theta's plan's first predicted collision (s from now; inf
+    when clear, NaN when the check is off)."""
+
+    plan: LocalPlan
+    branch: FlightBranch
+    state: FlightDeploymentState
+    collision_time: float
+
+
+# --------------------------------------------------------------------------- the check
+
+
+def check_times(plan: LocalPlan, time: float, horizon: float, max_spacing: float) -> np.ndarray:
+    """Absolute times over [time, time + horizon] at which ``plan`` is checked: uniform,
+    with consecutive positions at most ``max_spacing`` apart (from the plan's peak speed
+    on its control polygon, which bounds the curve's)."""
+    control = plan.control_points
+    peak_speed = (
+        float(np.linalg.norm(np.diff(control, axis=0), axis=1).max()) / plan.knot_span
+        if len(control) > 1
+        else 0.0
+    )
+    count = max(2, math.ceil(horizon * peak_speed / max_spacing) + 1)
+    return time + np.linspace(0.0, horizon, count)
+
+
+def first_collision_time(
+    times: ArrayLike,
+    positions: ArrayLike,
+    points_W: ArrayLike,
+    radius: float,
+    height_range: tuple[float | None, float | None] = (None, None),
+) -> float:
+    """The first of ``times`` (T,) at which the sphere of ``radius`` about ``positions``
+    (T, 3) contains a point of ``points_W`` (3, P), or reaches below ``height_range[0]``
+    or above ``height_range[1]`` (m; None: no bound); inf if none does."""
+    times = np.asarray(times, dtype=float)
+    positions = np.asarray(positions, dtype=float)
+    points_W = np.asarray(points_W, dtype=float).reshape(3, -1)
+    floor, ceiling = height_range
+    hit = np.zeros(len(times), dtype=bool)
+    if floor is not None:
+        hit |= positions[:, 2] - radius < floor
+    if ceiling is not None:
+        hit |= positions[:, 2] + radius > ceiling
+    # Only points within the samples' padded bounding box can be hit.
+    low, high = positions.min(axis=0) - radius, positions.max(axis=0) + radius
+    near = points_W[:, np.all((points_W >= low[:, None]) & (points_W <= high[:, None]), axis=0)]
+    if near.shape[1]:
+        squared = ((positions[:, :, None] - near[None, :, :]) ** 2).sum(axis=1)  # (T, P)
+        hit |= (squared < radius**2).any(axis=1)
+    return float(times[np.argmax(hit)]) if hit.any() else math.inf
+
+
+@dataclass(frozen=True)
+class DepthView:
+    """What one depth image shows: its points ``points_W`` (3, P) in W, taken by
+    ``camera`` from ``X_WC`` (4, 4)."""
+
+    points_W: np.ndarray
+    X_WC: np.ndarray
+    camera: DepthCameraConfig
+
+    @classmethod
+    def of(
+        cls, depth: np.ndarray, camera: DepthCameraConfig, X_WC: RigidTransform | np.ndarray
+    ) -> DepthView:
+        """The view of ``depth`` (H, W) of ``camera`` at X_WC
+        (:func:`~lflh_drake.depth_rendering.depth_to_points`)."""
+        from lflh_drake.depth_rendering import depth_to_points
+
+        matrix = X_WC.GetAsMatrix4() if hasattr(X_WC, "GetAsMatrix4") else np.asarray(X_WC)
+        return cls(depth_to_points(depth, camera, matrix), matrix, camera)
+
+
+def in_view(positions: ArrayLike, X_WC: np.ndarray, camera: DepthCameraConfig) -> np.ndarray:
+    """(T,) bool: whether each of ``positions`` (T, 3) in W lies in the camera's view:
+    ahead of it, within ``range_max`` along the optical axis and inside the frustum of
+    its pixel centres."""
+    X_WC = np.asarray(X_WC, dtype=float)
+    p_C = (np.asarray(positions, dtype=float) - X_WC[:3, 3]) @ X_WC[:3, :3]
+    depth = p_C[:, 2]
+    ahead = depth > 0.0
+    safe_depth = np.where(ahead, depth, 1.0)
+    u, v = p_C[:, 0] / safe_depth, p_C[:, 1] / safe_depth
+    u_low, u_high = (0.5 - camera.cx) / camera.fx, (camera.width - 0.5 - camera.cx) / camera.fx
+    v_low, v_high = (0.5 - camera.cy) / camera.fy, (camera.height - 0.5 - camera.cy) / camera.fy
+    return (
+        ahead
+        & (depth <= camera.range_max)
+        & (u >= u_low)
+        & (u <= u_high)
+        & (v >= v_low)
+        & (v <= v_high)
+    )
+
+
+def plan_collision_time(
+    plan: LocalPlan,
+    time: float,
+    view: DepthView,
+    radius: float,
+    config: FlightSafetyConfig,
+) -> float:
+    """s from ``time`` to ``plan``'s first predicted collision within the horizon (inf:
+    clear): a point of ``view`` in the body sphere of ``radius``, the ground or the
+    ceiling, or (``config.require_seen``) a position the view does not show."""
+    times = check_times(plan, time, config.horizon, config.max_sample_spacing)
+    positions = plan.sample(times)
+    heights = (config.ground_height, config.ceiling_height)
+    collision = first_collision_time(times, positions, view.points_W, radius, heights)
+    if config.require_seen:
+        far = np.linalg.norm(positions - positions[0], axis=1) > config.blind_reach
+        unseen = far & ~in_view(positions, view.X_WC, view.camera)
+        if unseen.any():
+            collision = min(collision, float(times[np.argmax(unseen)]))
+    return collision - time
+
+
+# --------------------------------------------------------------------------- recoveries
+
+
+def _local_plan(control: np.ndarray, knot_span: float, time: float, reason: str) -> LocalPlan:
+    # Imported here: the Ego-Planner module loads CasADi (2 s), and the results columns
+    # below are read by every ``lflh`` command line.
+    from lflh_drake.navigation.ego_local_planner import LocalPlan
+
+    return LocalPlan(control, knot_span, float(time), True, reason)
+
+
+def _plan_through(
+    samples: Callable[[np.ndarray], np.ndarray], duration: float, time: float, knot_span: float
+) -> LocalPlan:
+    """The B-spline whose control point k is ``samples((k - 1) knot_span)`` clipped to
+    [0, duration] (so the curve passes within knot_span^2 |a| / 6 of the samples and
+    ends at rest, its last three points equal), starting at ``time``."""
+    count = math.ceil(duration / knot_span) + 4
+    local = np.clip((np.arange(count) - 1.0) * knot_span, 0.0, duration)
+    return _local_plan(samples(local), knot_span, time, "recovery")
+
+
+def braking_plan(
+    position: ArrayLike,
+    velocity: ArrayLike,
+    time: float,
+    deceleration: float,
+    knot_span: float = 0.1,
+) -> LocalPlan:
+    """Straight-line braking from (``position``, ``velocity``) to rest at a constant
+    ``deceleration`` (m/s^2): it stops |v|^2 / (2 a) ahead after |v| / a s."""
+    p0 = np.asarray(position, dtype=float)
+    v0 = np.asarray(velocity, dtype=float)
+    speed = float(np.linalg.norm(v0))
+    if not deceleration > 0.0:
+        raise ValueError(f"deceleration must be > 0 m/s^2, got {deceleration}")
+    stop_time = speed / deceleration
+    direction = v0 / speed if speed > 0.0 else np.zeros(3)
+
+    def along(t: np.ndarray) -> np.ndarray:
+        travelled = speed * t - 0.5 * deceleration * t**2
+        return p0 + travelled[:, None] * direction
+
+    # The first three control points pin the start to (p0, v0, the braking), as
+    # Ego-Planner's start: no jump in the reference.
+    control = _plan_through(along, stop_time, time, knot_span).control_points.copy()
+    control[:3] = bspline.start_matrix(knot_span) @ np.stack([p0, v0, -deceleration * direction])
+    return _local_plan(control, knot_span, time, "stop")
+
+
+def arc_plan(
+    position: ArrayLike,
+    heading: float,
+    sign: float,
+    time: float,
+    config: FlightSafetyConfig,
+) -> LocalPlan:
+    """From rest at ``position``, a horizontal circular arc of ``config.arc_radius`` that
+    leaves along ``heading`` (rad, from +Wx) and turns left (``sign`` +1) or right (-1)
+    by ``config.arc_angle``, starting and ending at rest (arc length s(t) = L (1 -
+    cos(pi t / T)) / 2, peak speed ``config.arc_speed``)."""
+    p0 = np.asarray(position, dtype=float)
+    radius, angle = config.arc_radius, config.arc_angle
+    length = radius * angle
+    duration = 0.5 * math.pi * length / config.arc_speed
+    forward = np.array([math.cos(heading), math.sin(heading), 0.0])
+    left = np.array([-math.sin(heading), math.cos(heading), 0.0]) * math.copysign(1.0, sign)
+
+    def along(t: np.ndarray) -> np.ndarray:
+        swept = angle * 0.5 * (1.0 - np.cos(math.pi * t / duration))
+        return (
+            p0
+            + radius * np.sin(swept)[:, None] * forward
+            + radius * (1.0 - np.cos(swept))[:, None] * left
+        )
+
+    return _plan_through(along, duration, time, config.knot_span)
+
+
+# --------------------------------------------------------------------------- state machine
+
+
+def goal_side(position: ArrayLike, yaw: float, goal: ArrayLike) -> float:
+    """+1 if ``goal`` lies to the left of the heading ``yaw`` (or straight ahead or
+    behind), -1 if to the right."""
+    offset = np.asarray(goal, dtype=float)[:2] - np.asarray(position, dtype=float)[:2]
+    cross = math.cos(yaw) * offset[1] - math.sin(yaw) * offset[0]
+    return -1.0 if cross < 0.0 else 1.0
+
+
+def decide_flight(
+    previous: FlightDeploymentState,
+    time: float,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    yaw: float,
+    goal: np.ndarray,
+    view: DepthView,
+    propose: Callable[[], LocalPlan],
+    radius: float,
+    deceleration: float,
+    config: FlightSafetyConfig = FlightSafetyConfig(),  # noqa: B008
+) -> FlightDecision:
+    """One planning step at ``time``: f_theta's plan (``propose()``) if the check finds
+    it clear, else the recovery the module docstring describes.
+
+    Args:
+        previous: the memory of the last step.
+        position, velocity, yaw: the body's odometry (m, m/s, rad).
+        goal: the global goal (m), whose side the first turn takes.
+        view: the current depth image.
+        radius: the body sphere (m); ``config.margin`` is added.
+        deceleration: m/s^2 of the braking plan (the controller's acceleration limit).
+    """
+    proposal = propose()
+    if not config.check:
+        return FlightDecision(proposal, FlightBranch.NETWORK, FlightDeploymentState(), math.nan)
+    checked_radius = radius + config.margin
+    collision = plan_collision_time(proposal, time, view, checked_radius, config)
+    if math.isinf(collision):
+        return FlightDecision(proposal, FlightBranch.NETWORK, FlightDeploymentState(), collision)
+
+    def finish(plan: LocalPlan, branch: FlightBranch, mode: FlightMode, sign: float):
+        return FlightDecision(plan, branch, FlightDeploymentState(mode, sign, plan), collision)
+
+    mode, sign, recovery = previous.mode, previous.turn_sign, previous.recovery
+    speed = float(np.linalg.norm(velocity))
+    if mode == FlightMode.DRIVE:
+        plan = braking_plan(position, velocity, time, deceleration, config.knot_span)
+        return finish(plan, FlightBranch.STOP, FlightMode.STOPPING, goal_side(position, yaw, goal))
+    if mode == FlightMode.STOPPING and speed > config.stop_speed:
+        return finish(recovery, FlightBranch.STOP, mode, sign)
+    if mode == FlightMode.TURNING and time < recovery.end_time:
+        branch = FlightBranch.BACK if recovery.reason == "back" else FlightBranch.TURN
+        return finish(recovery, branch, mode, sign)
+    # At rest (or an arc done): the next arc, toward the kept side first.
+    for side in (sign, -sign):
+        arc = arc_plan(position, yaw, side, time, config)
+        if math.isinf(plan_collision_time(arc, time, view, checked_radius, config)):
+            return finish(arc, FlightBranch.TURN, FlightMode.TURNING, side)
+    back = arc_plan(position, yaw + math.pi, sign, time, config)
+    back = _local_plan(back.control_points, back.knot_span, back.start_time, "back")
+    return finish(back, FlightBranch.BACK, FlightMode.TURNING, sign)
