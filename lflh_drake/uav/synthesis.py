@@ -352,7 +352,10 @@ def synthesize_depth_training_set(
 
     plan_index = np.array([i for i, s in results for _ in s.depth], dtype=np.int64)
     if plan_index.size == 0:
-        raise RuntimeError("every obstacle set was dropped; no training samples")
+        raise ValueError(
+            f"{plans_path}: every obstacle set came within c = {config.clearance} m of its "
+            "plan; no training samples (is the hallucinator trained?)"
+        )
     depth = np.stack([d for _, s in results for d in s.depth]).astype(np.float16)
     ellipsoids = np.full((len(plan_index), _MAX_OBSTACLES, 6), np.nan, dtype=np.float32)
     for row, e in enumerate(e for _, s in results for e in s.ellipsoids):
