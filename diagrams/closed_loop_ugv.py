@@ -11,6 +11,20 @@ The diagram::
 
     + VectorLogSinks of the state (50 Hz) and the command (25 Hz), optional Meshcat.
 
+That is the ``ideal`` loop. Under ``jackal`` realism (:mod:`lflh_drake.realism`) the plant
+is the multibody Jackal (:class:`~lflh_drake.systems.jackal_multibody.JackalMultibody`,
+same ports), a :class:`~lflh_drake.systems.sensor_sampler.SensorSampler` holds the scan
+and state captured at the LiDAR's rate for both planners, and an
+:class:`~lflh_drake.systems.actuation_delay.ActuationDelay` hands the command to the plant
+``delay +- jitter`` after the capture it was computed from::
+
+    plant --pose--> Lidar2D --scan--> SensorSampler(50 Hz) --scan, state--> planners
+      ^   \\--state------------------------/      \\--capture_time--\\          |
+      \\---------------------------- ActuationDelay <----- command ---+---------/
+
+Every input of the plant then changes only at discrete events and the plant steps in
+discrete time, so a run does not depend on the integrator's maximum step.
+
 Any local planner with the contract below fits: input ports ``scan`` (720 ranges, m),
 ``state`` (x, y, yaw, v, omega), ``global_path`` (abstract (N, 2) ndarray, world frame),
 output port ``command`` (v, omega). A planner whose command depends directly on its inputs
@@ -32,7 +46,8 @@ that stops on collision, goal or timeout. Protocols (field notes, Sec. 2):
 
 In both, the traversal clock starts when the robot has moved 0.1 m from its start, and
 the time limit counts from there (a robot that does not move within the limit times out).
-Any contact of the footprint box with a cylinder is a collision.
+Any contact of the footprint box with a cylinder is a collision (under ``jackal``, as
+SceneGraph finds the multibody robot's collision box penetrating a cylinder).
 """
 
 from __future__ import annotations
@@ -64,10 +79,14 @@ from lflh_drake.planner.safety import (
     SafetyConfig,
     deployment_config,
 )
+from lflh_drake.realism import DEFAULT_REALISM, REALISM_PRESETS, RealismConfig, realism_config
 from lflh_drake.robots import FOOTPRINTS, JACKAL, JackalConfig
+from lflh_drake.systems.actuation_delay import ActuationDelay
 from lflh_drake.systems.jackal_meshcat_visualizer import JackalMeshcatVisualizer
+from lflh_drake.systems.jackal_multibody import JackalMultibody, add_jackal_multibody
 from lflh_drake.systems.jackal_plant import JackalPlant
 from lflh_drake.systems.lidar import Lidar2D
+from lflh_drake.systems.sensor_sampler import SensorSampler
 from lflh_drake.worlds.barn import StartGoal, World, WorldSet
 
 PROTOCOLS = ("challenge", "paper")
@@ -79,6 +98,12 @@ STATE_LOG_PERIOD = 0.02  # s (50 Hz)
 REPLAY_PUBLISH_PERIOD = 0.04  # s
 
 LocalPlannerFactory = Callable[[], System]
+
+
+class PhysicsError(RuntimeError):
+    """The simulated physics failed (a diverged or non-finite plant state)."""
+
+
 GlobalPlannerFactory = Callable[[np.ndarray], System]
 
 
@@ -125,6 +150,13 @@ def make_global_planner(goal_xy: np.ndarray, robot: JackalConfig = JACKAL) -> Sy
     return GlobalPlanner(np.asarray(goal_xy, dtype=float), lidar=robot.lidar)
 
 
+def planner_period(planner: System, robot: JackalConfig = JACKAL) -> float:
+    """The local planner's update period (s): a DWA planner's own rate (20 Hz by
+    default), else the robot's control rate (LfLH: 25 Hz)."""
+    config = getattr(planner, "config", None)
+    return float(getattr(config, "control_period", 1.0 / robot.control_rate_hz))
+
+
 def has_direct_command_feedthrough(planner: System) -> bool:
     """Whether ``planner``'s ``command`` depends directly on its ``scan`` or ``state``."""
     command = planner.GetOutputPort("command").get_index()
@@ -144,7 +176,7 @@ PAPER_GOAL_TOLERANCE = 0.5  # m
 class ClosedLoopHandles:
     """The systems and loggers of a built closed-loop diagram."""
 
-    plant: JackalPlant
+    plant: JackalPlant | JackalMultibody
     lidar: Lidar2D
     global_planner: System
     local_planner: System
@@ -156,6 +188,9 @@ class ClosedLoopHandles:
     goal_xy: np.ndarray  # (2,)
     lidar_noise: RandomSource | None = None
     visualizer: JackalMeshcatVisualizer | None = None
+    realism: RealismConfig = field(default_factory=RealismConfig)
+    sampler: SensorSampler | None = None  # None in the ideal loop
+    delay: ActuationDelay | None = None  # None in the ideal loop
 
     def initialize_context(self, diagram: Diagram, context: Context, seed: int = 0) -> None:
         """Seed the random sources and place the robot at rest at ``start_pose``."""
@@ -164,6 +199,12 @@ class ClosedLoopHandles:
             self.plant.GetMyMutableContextFromRoot(context),
             np.concatenate([self.start_pose, [0.0, 0.0]]),
         )
+        if self.delay is not None:
+            self.delay.set_seed(self.delay.GetMyMutableContextFromRoot(context), seed)
+
+    def state(self, context: Context) -> np.ndarray:
+        """The plant's (x, y, yaw, v, omega) in the root ``context``."""
+        return self.plant.GetOutputPort("state").Eval(self.plant.GetMyContextFromRoot(context))
 
 
 def world_obstacles(world: World) -> Obstacles2D:
@@ -182,6 +223,9 @@ def build_closed_loop(
     lidar_noise_std: float = 0.0,
     meshcat: Meshcat | None = None,
     goal_tolerance: float | None = None,
+    realism: RealismConfig | None = None,
+    control_period: float | None = None,
+    collision_footprint: tuple[float, float] | None = None,
 ) -> tuple[Diagram, ClosedLoopHandles]:
     """Wire the Jackal, its LiDAR in ``world``, a global and a local planner.
 
@@ -195,15 +239,36 @@ def build_closed_loop(
         robot: limits, footprint and LiDAR.
         lidar_noise_std: Gaussian range noise (m); 0 gives exact scans.
         meshcat: if given, draws the robot, cylinders and goal (radius ``goal_tolerance``).
+        realism: the plant and the timing (default ``ideal``).
+        control_period: the local planner's update period (s), which the actuation delay
+            samples at; default :func:`planner_period`.
+        collision_footprint: the multibody robot's collision box (length, width) (m);
+            default ``robot.collision_footprint``.
 
-    The diagram exports ``state``, ``scan`` and ``command``.
+    The diagram exports ``state``, ``scan`` and ``command`` (the command the plant gets).
     """
     start_pose = np.asarray(start_pose, dtype=float).reshape(3)
     goal_xy = np.asarray(goal_xy, dtype=float).reshape(2)
+    realism = RealismConfig() if realism is None else realism
+    latency = realism.latency
     lidar_config = dataclasses.replace(robot.lidar, noise_std=float(lidar_noise_std))
-    control_period = 1.0 / robot.control_rate_hz
+    if latency is not None:
+        lidar_config = dataclasses.replace(lidar_config, rate_hz=latency.lidar_rate_hz)
+    if control_period is None:
+        control_period = planner_period(local_planner, robot)
+    log_period = 1.0 / robot.control_rate_hz
     builder = DiagramBuilder()
-    plant = builder.AddNamedSystem("jackal", JackalPlant(robot))
+    if realism.plant == "multibody":
+        plant = add_jackal_multibody(
+            builder,
+            robot,
+            realism.multibody,
+            np.asarray(world.cylinders_xy),
+            world.cylinder_radius,
+            collision_footprint or robot.collision_footprint,
+        )
+    else:
+        plant = builder.AddNamedSystem("jackal", JackalPlant(robot))
     lidar = builder.AddNamedSystem("lidar", Lidar2D(lidar_config, world_obstacles(world)))
     if global_planner is None:
         global_planner = make_global_planner(goal_xy, robot)
@@ -220,9 +285,18 @@ def build_closed_loop(
             ),
         )
         builder.Connect(noise.get_output_port(0), lidar.GetInputPort("noise"))
+    scan, state = lidar.GetOutputPort("scan"), plant.GetOutputPort("state")
+    sampler = None
+    if latency is not None:
+        sampler = builder.AddNamedSystem(
+            "sensor_sampler", SensorSampler(lidar_config.num_beams, latency.scan_period)
+        )
+        builder.Connect(scan, sampler.GetInputPort("scan"))
+        builder.Connect(state, sampler.GetInputPort("state"))
+        scan, state = sampler.GetOutputPort("scan"), sampler.GetOutputPort("state")
     for planner in (global_planner, local_planner):
-        builder.Connect(lidar.GetOutputPort("scan"), planner.GetInputPort("scan"))
-        builder.Connect(plant.GetOutputPort("state"), planner.GetInputPort("state"))
+        builder.Connect(scan, planner.GetInputPort("scan"))
+        builder.Connect(state, planner.GetInputPort("state"))
     builder.Connect(
         global_planner.GetOutputPort("global_path"), local_planner.GetInputPort("global_path")
     )
@@ -233,17 +307,23 @@ def build_closed_loop(
     command = local_planner.GetOutputPort("command")
     hold = None
     if has_direct_command_feedthrough(local_planner):
-        hold = builder.AddNamedSystem("command_hold", ZeroOrderHold(control_period, 2))
+        hold = builder.AddNamedSystem("command_hold", ZeroOrderHold(log_period, 2))
         builder.Connect(command, hold.get_input_port())
         command = hold.get_output_port()
+    delay = None
+    if latency is not None:
+        delay = builder.AddNamedSystem("actuation_delay", ActuationDelay(latency, control_period))
+        builder.Connect(command, delay.GetInputPort("command"))
+        builder.Connect(sampler.GetOutputPort("capture_time"), delay.GetInputPort("capture_time"))
+        command = delay.GetOutputPort("command")
     builder.Connect(command, plant.GetInputPort("command"))
     state_log = LogVectorOutput(plant.GetOutputPort("state"), builder, STATE_LOG_PERIOD)
-    command_log = LogVectorOutput(command, builder, control_period)
+    command_log = LogVectorOutput(command, builder, log_period)
     branch_log = None
     if local_planner.HasOutputPort("branch"):
-        branch_log = LogVectorOutput(local_planner.GetOutputPort("branch"), builder, control_period)
+        branch_log = LogVectorOutput(local_planner.GetOutputPort("branch"), builder, log_period)
     builder.ExportOutput(plant.GetOutputPort("state"), "state")
-    builder.ExportOutput(lidar.GetOutputPort("scan"), "scan")
+    builder.ExportOutput(scan, "scan")
     builder.ExportOutput(command, "command")
 
     visualizer = None
@@ -275,6 +355,9 @@ def build_closed_loop(
         goal_xy=goal_xy,
         lidar_noise=noise,
         visualizer=visualizer,
+        realism=realism,
+        sampler=sampler,
+        delay=delay,
     )
     return builder.Build(), handles
 
@@ -307,6 +390,10 @@ class EpisodeSettings:
     seed: int | None = None  # None: episode_seed(world_index, trial)
     max_step: float = STATE_LOG_PERIOD  # s, longest integrator step
     robot: JackalConfig = field(default_factory=JackalConfig)
+    realism: str = DEFAULT_REALISM  # a key of REALISM_PRESETS
+    # overrides of the realism preset (lflh_drake.realism.REALISM_OVERRIDES), as sorted
+    # (field, value) pairs
+    realism_overrides: tuple[tuple[str, object], ...] = ()
 
     def __post_init__(self) -> None:
         if self.protocol not in PROTOCOLS:
@@ -325,6 +412,28 @@ class EpisodeSettings:
             )
         if self.footprint not in FOOTPRINTS:
             raise ValueError(f"footprint must be one of {list(FOOTPRINTS)}, got {self.footprint!r}")
+        if self.realism not in REALISM_PRESETS:
+            raise ValueError(
+                f"realism must be one of {list(REALISM_PRESETS)}, got {self.realism!r}"
+            )
+        latency = self.realism_config.latency  # checks the overrides
+        if latency is not None:
+            latency.check(self.control_period)
+
+    @property
+    def realism_config(self) -> RealismConfig:
+        """The realism preset with the overrides applied."""
+        return realism_config(self.realism, dict(self.realism_overrides))
+
+    @property
+    def control_period(self) -> float:
+        """The local planner's update period (s): the DWA preset's, or the robot's."""
+        if self.planner == "dwa":
+            from lflh_drake.navigation.dwa import DWA_PRESETS
+
+            if self.dwa_config in DWA_PRESETS:
+                return DWA_PRESETS[self.dwa_config].control_period
+        return 1.0 / self.robot.control_rate_hz
 
     @property
     def deployment_config(self) -> SafetyConfig:
@@ -364,6 +473,7 @@ class EpisodeSettings:
     def to_dict(self) -> dict:
         data = dataclasses.asdict(self)
         data["robot"] = dataclasses.asdict(self.robot)
+        data["realism_resolved"] = self.realism_config.to_dict()
         data["effective_time_limit"] = self.effective_time_limit
         data["effective_seed"] = self.effective_seed
         return data
@@ -468,15 +578,22 @@ def run_episode(
         lidar_noise_std=settings.lidar_noise_std,
         meshcat=meshcat,
         goal_tolerance=tolerance,
+        realism=settings.realism_config,
+        control_period=settings.control_period if planner_factory is None else None,
+        collision_footprint=settings.collision_footprint,
     )
+    plant = handles.plant
+    multibody = isinstance(plant, JackalMultibody)
     monitor = EpisodeMonitor(
-        handles.plant,
+        plant,
         settings.collision_footprint,
         world.cylinders_xy,
         world.cylinder_radius,
         goal_xy,
         tolerance,
         settings.effective_time_limit,
+        pose=plant.pose_in if multibody else None,
+        contact=plant.contact_in if multibody else None,
     )
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
@@ -492,6 +609,11 @@ def run_episode(
         simulator.AdvanceTo(2.0 * settings.effective_time_limit + 1.0)
     outcome = monitor.outcome
     states = _trajectory(handles, context)
+    if not np.all(np.isfinite(states)):
+        raise PhysicsError(
+            f"world {settings.world_index} trial {settings.trial}: the plant's state became "
+            f"non-finite by t = {context.get_time():.3f} s"
+        )
     if meshcat is not None:
         meshcat.StopRecording()
         trail = np.vstack([states[:, 1:3].T, np.full(len(states), 0.02)])
@@ -506,10 +628,9 @@ def run_episode(
 def _trajectory(handles: ClosedLoopHandles, context: Context) -> np.ndarray:
     log = handles.state_log.FindLog(context)
     final_time = context.get_time()
-    final_state = handles.plant.GetMyContextFromRoot(context).get_continuous_state_vector()
     samples = np.vstack([log.sample_times()[None, :], log.data()]).T
     samples = samples[samples[:, 0] < final_time]
-    return np.vstack([samples, np.concatenate([[final_time], final_state.CopyToVector()])])
+    return np.vstack([samples, np.concatenate([[final_time], handles.state(context)])])
 
 
 def _episode_result(
