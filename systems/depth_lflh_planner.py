@@ -17,6 +17,7 @@ from lflh_drake.models import resolve_model
 from lflh_drake.navigation.ego_local_planner import LocalPlan
 from lflh_drake.navigation.ego_replan import hold_plan
 from lflh_drake.planner.depth_planner import (
+    DepthImageSizeError,
     DepthPlanner,
     depth_network_input,
     load_depth_planner,
@@ -220,7 +221,7 @@ class DepthLfLHPlanner(LeafSystem):
         goal, velocity, omega = network_inputs(
             state, self._goal_port.Eval(context), config.local_goal_distance
         )
-        depth = depth_network_input(self._depth_port.Eval(context), config)
+        depth = depth_network_input(self._depth_image(context), config)
         with torch.no_grad():
             control_P = self._network(
                 depth,
@@ -231,12 +232,22 @@ class DepthLfLHPlanner(LeafSystem):
         control_W = state[0:3] + control_P.astype(float) @ plan_frame(state).matrix().T
         return LocalPlan(control_W, config.knot_span, context.get_time(), True, "network")
 
+    def _depth_image(self, context: Context) -> np.ndarray:
+        depth = self._depth_port.Eval(context)
+        expected = (self._camera.height, self._camera.width)
+        if np.shape(depth) != expected:
+            raise DepthImageSizeError(
+                f"DepthLfLHPlanner: depth_image of shape {np.shape(depth)}, expected "
+                f"{expected} (camera preset {self._network.config.camera_preset!r})"
+            )
+        return depth
+
     def _view(self, context: Context, state: np.ndarray) -> DepthView:
         if self._camera_pose_port.HasValue(context):
             X_WC = self._camera_pose_port.Eval(context)
         else:
             X_WC = camera_pose(RigidTransform(RollPitchYaw(state[3:6]), state[0:3]), self._camera)
-        return DepthView.of(self._depth_port.Eval(context), self._camera, X_WC)
+        return DepthView.of(self._depth_image(context), self._camera, X_WC)
 
     def _update(self, context: Context, state: State) -> None:
         started = _time.thread_time()

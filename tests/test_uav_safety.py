@@ -1,0 +1,233 @@
+"""The quadrotor LfLH deployment's check and recoveries (lflh_drake/uav/safety.py)."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from lflh_drake.depth_rendering import camera_pose, render_depth
+from lflh_drake.geometry3d import Obstacles3D
+from lflh_drake.navigation.ego_local_planner import LocalPlan
+from lflh_drake.robots import QUADROTOR, DepthCameraConfig
+from lflh_drake.uav.safety import (
+    DepthView,
+    FlightBranch,
+    FlightDeploymentState,
+    FlightMode,
+    FlightSafetyConfig,
+    arc_plan,
+    braking_plan,
+    decide_flight,
+    first_collision_time,
+    goal_side,
+    in_view,
+    plan_collision_time,
+)
+
+CAMERA = DepthCameraConfig.preset("160x120")
+RADIUS = QUADROTOR.collision_radius
+HEIGHT = 1.5
+
+
+def _line_plan(start, velocity, time=0.0, duration=2.5, knot_span=0.1):
+    """A constant-velocity B-spline: control point k at start + velocity (k - 1) dt."""
+    count = round(duration / knot_span) + 3
+    control = np.asarray(start) + np.outer(np.arange(count) - 1.0, velocity) * knot_span
+    return LocalPlan(control, knot_span, time, True, "network")
+
+
+def _view(obstacles, position=(0.0, 0.0, HEIGHT), yaw=0.0):
+    X_WC = camera_pose(RigidTransform(RollPitchYaw(0.0, 0.0, yaw), np.array(position)), CAMERA)
+    return DepthView.of(render_depth(X_WC, CAMERA, obstacles), CAMERA, X_WC)
+
+
+def _pillar(x, y, radius=0.3):
+    return Obstacles3D(
+        cylinders=np.array([[x, y, radius, 0.0, 3.0]]),
+        capsules=np.zeros((0, 7)),
+        ellipsoids=np.zeros((0, 6)),
+        ground_z=0.0,
+    )
+
+
+def test_first_collision_time_by_hand():
+    times = np.array([0.0, 0.5, 1.0, 1.5])
+    positions = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [2.0, 0.0, 1.0], [3.0, 0.0, 1.0]])
+    # A point 0.29 m from the third sample, 0.71 m from the second: radius 0.3 hits at 1.0 s.
+    points = np.array([[2.0], [0.29], [1.0]])
+    assert first_collision_time(times, positions, points, 0.3) == 1.0
+    assert first_collision_time(times, positions, points, 0.28) == math.inf
+    assert first_collision_time(times, positions, np.zeros((3, 0)), 0.3) == math.inf
+    # The spheres reach from z = 0.72 to 1.28 m: a ground or a ceiling inside that hits.
+    assert first_collision_time(times, positions, points, 0.28, (0.71, 1.29)) == math.inf
+    assert first_collision_time(times, positions, points, 0.28, (0.73, None)) == 0.0
+    assert first_collision_time(times, positions, points, 0.28, (None, 1.27)) == 0.0
+
+
+def test_in_view_by_hand():
+    X_WC = camera_pose(RigidTransform(np.array([0.0, 0.0, HEIGHT])), CAMERA).GetAsMatrix4()
+    horizontal, _ = CAMERA.field_of_view  # ~ 79 deg for this camera
+    inside, outside = 0.9 * horizontal / 2.0, 1.1 * horizontal / 2.0
+    positions = np.array(
+        [
+            [2.0, 0.0, HEIGHT],  # straight ahead
+            [-1.0, 0.0, HEIGHT],  # behind
+            [CAMERA.range_max + 0.1, 0.0, HEIGHT],  # beyond the range
+            [2.0 * math.cos(inside), 2.0 * math.sin(inside), HEIGHT],  # left, in view
+            [2.0 * math.cos(outside), -2.0 * math.sin(outside), HEIGHT],  # right, outside
+        ]
+    )
+    assert in_view(positions, X_WC, CAMERA).tolist() == [True, False, False, True, False]
+
+
+def test_braking_plan_stops_at_v_squared_over_2a():
+    p0, v0, a = np.array([1.0, 2.0, HEIGHT]), np.array([1.2, -1.6, 0.0]), 3.0  # |v| = 2
+    plan = braking_plan(p0, v0, 5.0, a)
+    np.testing.assert_allclose(plan.state(5.0), [p0, v0, -a * v0 / 2.0], atol=1e-12)
+    stop = p0 + v0 / 2.0 * (4.0 / (2.0 * a))
+    np.testing.assert_allclose(plan.sample([plan.end_time, plan.end_time + 1.0]), [stop, stop])
+    assert plan.end_time - 5.0 >= 2.0 / a  # it does not stop sooner than it can
+    # Straight: every sample on the line through p0 along v0, never past the stop.
+    samples = plan.sample(np.linspace(5.0, plan.end_time, 50))
+    along = (samples - p0) @ v0 / 2.0
+    np.testing.assert_allclose(samples, p0 + np.outer(along, v0 / 2.0), atol=1e-12)
+    assert along.max() <= 4.0 / (2.0 * a) + 1e-9
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_arc_plan_turns_by_its_angle_from_rest_to_rest(sign):
+    config = FlightSafetyConfig()
+    p0, heading = np.array([0.0, 0.0, HEIGHT]), 0.5
+    plan = arc_plan(p0, heading, sign, 2.0, config)
+    r, angle = config.arc_radius, config.arc_angle
+    # In the frame of the heading: (r sin(angle), sign r (1 - cos(angle))).
+    forward = np.array([math.cos(heading), math.sin(heading), 0.0])
+    left = np.array([-math.sin(heading), math.cos(heading), 0.0])
+    end = p0 + r * math.sin(angle) * forward + sign * r * (1.0 - math.cos(angle)) * left
+    np.testing.assert_allclose(plan.sample([plan.end_time])[0], end, atol=1e-12)
+    # It starts within knot_span^2 |a| / 6 (2 mm) of the body.
+    np.testing.assert_allclose(plan.sample([2.0])[0], p0, atol=2e-3)
+    np.testing.assert_allclose(plan.sample([2.0, plan.end_time], 1), 0.0, atol=0.05)
+    times = np.linspace(2.0, plan.end_time, 200)
+    samples = plan.sample(times)
+    np.testing.assert_allclose(samples[:, 2], HEIGHT)  # level
+    np.testing.assert_allclose(
+        np.linalg.norm(samples - (p0 + sign * r * left), axis=1), r, atol=5e-3
+    )
+    speeds = np.linalg.norm(plan.sample(times, 1), axis=1)
+    assert 0.9 * config.arc_speed < speeds.max() <= config.arc_speed * 1.01
+
+
+def test_goal_side():
+    assert goal_side([0, 0, 0], 0.0, [5, 1, 0]) == 1.0
+    assert goal_side([0, 0, 0], 0.0, [5, -1, 0]) == -1.0
+    assert goal_side([0, 0, 0], math.pi / 2, [1, 5, 0]) == -1.0
+
+
+def test_the_check_stops_a_plan_into_a_pillar():
+    """A pillar 2 m ahead: the straight 2 m/s plan into it hits it in under 1 s (its
+    surface, less the body, is 1.5 m away: 0.75 s); it brakes to rest before the pillar.
+    A plan passing 1.2 m to its side flies."""
+    view = _view(_pillar(2.0, 0.0))
+    assert view.points_W.shape[1] > 100
+    into = _line_plan([0.0, 0.0, HEIGHT], [2.0, 0.0, 0.0])
+    config = FlightSafetyConfig()
+    radius = RADIUS + config.margin
+    collision = plan_collision_time(into, 0.0, view, radius, config)
+    assert collision == pytest.approx((2.0 - 0.3 - radius) / 2.0, abs=0.03)
+    decision = decide_flight(
+        FlightDeploymentState(),
+        0.0,
+        np.array([0.0, 0.0, HEIGHT]),
+        np.array([2.0, 0.0, 0.0]),
+        0.0,
+        np.array([20.0, 0.0, HEIGHT]),
+        view,
+        lambda: into,
+        RADIUS,
+        QUADROTOR.max_acceleration,
+        config,
+    )
+    assert decision.branch == FlightBranch.STOP and decision.state.mode == FlightMode.STOPPING
+    assert decision.collision_time == pytest.approx(collision)
+    stop = decision.plan.sample([decision.plan.end_time])[0]
+    assert stop[0] == pytest.approx(4.0 / (2.0 * QUADROTOR.max_acceleration))
+    assert stop[0] + RADIUS < 2.0 - 0.3
+    past = _line_plan([0.0, 0.0, HEIGHT], [2.0, 0.0, 0.0])
+    beside_view = _view(_pillar(2.0, 1.2))
+    assert plan_collision_time(past, 0.0, beside_view, radius, config) == math.inf
+    # Beyond the 1 s horizon the same pillar does not stop the plan (4 m ahead: 1.6 s).
+    assert plan_collision_time(into, 0.0, _view(_pillar(4.0, 0.0)), radius, config) == math.inf
+
+
+def _decide(previous, velocity, proposal, view, time=1.0, config=FlightSafetyConfig()):  # noqa: B008
+    return decide_flight(
+        previous,
+        time,
+        np.array([0.0, 0.0, HEIGHT]),
+        np.asarray(velocity, dtype=float),
+        0.0,
+        np.array([10.0, 5.0, HEIGHT]),  # to the left
+        view,
+        lambda: proposal,
+        RADIUS,
+        QUADROTOR.max_acceleration,
+        config,
+    )
+
+
+def test_stop_then_turn_toward_the_goal_then_fly_when_clear():
+    blocked = _view(_pillar(1.2, 0.0))
+    into = _line_plan([0.0, 0.0, HEIGHT], [2.0, 0.0, 0.0], time=1.0)
+    braking = braking_plan([0.0, 0.0, HEIGHT], [1.0, 0.0, 0.0], 0.9, 3.0)
+    stopping = FlightDeploymentState(FlightMode.STOPPING, 1.0, braking)
+    # Still moving: the same braking plan goes on.
+    decision = _decide(stopping, [0.5, 0.0, 0.0], into, blocked)
+    assert decision.branch == FlightBranch.STOP and decision.plan is braking
+    # At rest: an arc to the goal's side (left), clear of the pillar.
+    decision = _decide(stopping, [0.02, 0.0, 0.0], into, blocked)
+    assert decision.branch == FlightBranch.TURN and decision.state.mode == FlightMode.TURNING
+    assert decision.plan.sample([decision.plan.end_time])[0][1] > 0.1
+    # While the arc lasts it is kept; once f_theta's plan is clear, it flies.
+    turning = decision.state
+    assert _decide(turning, [0.3, 0.1, 0.0], into, blocked, time=1.3).plan is decision.plan
+    clear = _line_plan([0.0, 0.0, HEIGHT], [0.0, 0.0, 0.0], time=1.3)
+    flown = _decide(turning, [0.3, 0.1, 0.0], clear, blocked, time=1.3)
+    assert flown.branch == FlightBranch.NETWORK and flown.plan is clear
+    assert flown.state == FlightDeploymentState()
+
+
+def test_no_clear_arc_backs_off_and_no_check_flies_as_is():
+    # Pillars close on both sides ahead: neither arc is clear.
+    walls = Obstacles3D(
+        cylinders=np.array([[0.45, 0.35, 0.15, 0.0, 3.0], [0.45, -0.35, 0.15, 0.0, 3.0]]),
+        capsules=np.zeros((0, 7)),
+        ellipsoids=np.zeros((0, 6)),
+        ground_z=0.0,
+    )
+    view = _view(walls)
+    into = _line_plan([0.0, 0.0, HEIGHT], [1.0, 0.0, 0.0], time=1.0)
+    at_rest = FlightDeploymentState(FlightMode.STOPPING, 1.0, None)
+    decision = _decide(at_rest, [0.0, 0.0, 0.0], into, view)
+    assert decision.branch == FlightBranch.BACK
+    assert decision.plan.sample([decision.plan.end_time])[0][0] < -0.1  # behind
+    unchecked = _decide(
+        at_rest, [0.0, 0.0, 0.0], into, view, config=FlightSafetyConfig(check=False)
+    )
+    assert unchecked.branch == FlightBranch.NETWORK and unchecked.plan is into
+    assert math.isnan(unchecked.collision_time)
+
+
+def test_a_plan_out_of_view_is_not_clear():
+    """Open space, but a plan sideways leaves what the camera shows."""
+    view = _view(Obstacles3D.empty(ground_z=0.0))
+    config = FlightSafetyConfig()
+    sideways = _line_plan([0.0, 0.0, HEIGHT], [0.0, 1.0, 0.0])
+    ahead = _line_plan([0.0, 0.0, HEIGHT], [1.0, 0.0, 0.0])
+    assert plan_collision_time(ahead, 0.0, view, RADIUS, config) == math.inf
+    # Refused at the first sample past blind_reach (samples 0.05 m apart at 1 m/s).
+    refused = plan_collision_time(sideways, 0.0, view, RADIUS, config)
+    assert config.blind_reach < refused <= config.blind_reach + 0.06
+    unseen_ok = FlightSafetyConfig(require_seen=False)
+    assert plan_collision_time(sideways, 0.0, view, RADIUS, unseen_ok) == math.inf
