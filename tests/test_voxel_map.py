@@ -222,3 +222,24 @@ def test_bad_inputs_raise_clear_errors(config):
     for name, value in itertools.product(("resolution", "window_size"), (0.0, -1.0)):
         with pytest.raises(ValueError, match=name):
             VoxelMapConfig(**{name: value})
+
+
+def test_the_inflated_bytes_follow_every_change_of_the_map(config):
+    dut = VoxelMap(config, center=(0.0, 0.0))
+
+    def check() -> None:
+        grid = np.frombuffer(dut.inflated_bytes(), dtype=bool).reshape(dut.inflated.shape)
+        np.testing.assert_array_equal(grid, dut.inflated)
+
+    check()
+    dut.mark_occupied([[1.05, 0.05, 1.05]])  # voxel by voxel
+    check()
+    for _ in range(6):
+        dut.insert_depth(wall_depth(2.95), camera_pose(), CAMERA)  # the wall turns occupied
+    check()
+    for _ in range(2):
+        dut.insert_depth(wall_depth(3.45), camera_pose(), CAMERA)  # and is cleared again
+    check()
+    assert dut.recenter((1.5, 0.3))
+    check()
+    assert dut.inflated_bytes() is dut.inflated_bytes()  # kept while nothing changes

@@ -61,12 +61,25 @@ def astar_search(
             )
     if max_expansions < 1:
         raise ValueError(f"max_expansions must be >= 1, got {max_expansions}")
+    return _search(blocked.tobytes(), shape, start, goal, max_expansions)
+
+
+def _search(
+    grid: bytes,
+    shape: tuple[int, int, int],
+    start: tuple[int, int, int],
+    goal: tuple[int, int, int],
+    max_expansions: int,
+) -> np.ndarray | None:
+    """:func:`astar_search` on the grid's bytes (C order), its arguments checked."""
     sy, sz = shape[1] * shape[2], shape[2]
-    grid = blocked.tobytes()  # bytes index fast from Python
     start_flat = int(start[0]) * sy + int(start[1]) * sz + int(start[2])
     goal_flat = int(goal[0]) * sy + int(goal[1]) * sz + int(goal[2])
     if grid[start_flat] or grid[goal_flat]:
         return None
+    # Expanded nodes are marked blocked in a copy (one byte test per neighbour instead
+    # of a byte test and a set lookup; the copy costs ~40 us for Ego-Planner's window).
+    closed = bytearray(grid)
     gx, gy, gz = (int(c) for c in goal)
     neighbours = [
         (dx * sy + dy * sz + dz, dx, dy, dz, math.sqrt(dx * dx + dy * dy + dz * dz))
@@ -77,30 +90,31 @@ def astar_search(
     parent = {start_flat: -1}
     sx0, sy0, sz0 = (int(c) for c in start)
     heap = [(_TIE_BREAKER * _diagonal_distance(sx0 - gx, sy0 - gy, sz0 - gz), 0.0, start_flat)]
-    closed = set()
+    pop, push, known, inf = heapq.heappop, heapq.heappush, cost.get, math.inf
     expansions = 0
     while heap:
-        _, g, node = heapq.heappop(heap)
-        if node in closed:
+        _, g, node = pop(heap)
+        if closed[node]:
             continue
         if node == goal_flat:
             return _unwind(parent, node, sy, sz)
-        closed.add(node)
+        closed[node] = 1
         expansions += 1
         if expansions > max_expansions:
             return None
         x, rest = divmod(node, sy)
         y, z = divmod(rest, sz)
+        x, y, z = x - gx, y - gy, z - gz  # offsets from the goal
         for offset, dx, dy, dz, step in neighbours:
             neighbour = node + offset
-            if grid[neighbour] or neighbour in closed:
+            if closed[neighbour]:
                 continue
             tentative = g + step
-            if tentative < cost.get(neighbour, math.inf):
+            if tentative < known(neighbour, inf):
                 cost[neighbour] = tentative
                 parent[neighbour] = node
                 # _diagonal_distance, inlined: this loop is the search's cost.
-                a, b, c = abs(x + dx - gx), abs(y + dy - gy), abs(z + dz - gz)
+                a, b, c = abs(x + dx), abs(y + dy), abs(z + dz)
                 if a > b:
                     a, b = b, a
                 if b > c:
@@ -108,7 +122,7 @@ def astar_search(
                     if a > b:
                         a, b = b, a
                 h = _W3 * a + _W2 * (b - a) + _TIE_BREAKER * (c - b)
-                heapq.heappush(heap, (tentative + h, tentative, neighbour))
+                push(heap, (tentative + h, tentative, neighbour))
     return None
 
 
@@ -152,5 +166,5 @@ def astar_path(
         else:
             return None
         ends.append(tuple(int(c) for c in index))
-    path = astar_search(blocked, ends[0], ends[1], max_expansions)
+    path = _search(voxel_map.inflated_bytes(), shape, ends[0], ends[1], max_expansions)
     return None if path is None else voxel_map.voxel_centers(path)
