@@ -153,16 +153,21 @@ def camera_pose_in_plan_frame(plan: np.ndarray, config: DepthPlannerConfig) -> n
 def within_clearance(points: np.ndarray, ellipsoids: np.ndarray, clearance: float) -> bool:
     """Whether any of ``ellipsoids`` (K, 6) comes within ``clearance`` (m) of any of
     ``points`` (P, 3): :func:`~lflh_drake.geometry3d.sphere_clearance` < clearance, with
-    the pairs that the inscribed and bounding spheres decide left out of its bisection."""
+    the pairs that two bounds decide left out of its bisection.
+
+    With n = |p - c|_A (the ellipsoid's norm, sum of ((p - c)_i / a_i)^2 under the root),
+    the distance from an outside point to the surface lies between min(a) (n - 1) (every
+    surface point q has |p - q| >= min(a) |p - q|_A >= min(a) (n - 1)) and
+    |p - c| (1 - 1 / n) (the surface point on the segment to the centre).
+    """
     if len(ellipsoids) == 0:
         return False
-    centers, semi_axes = ellipsoids[:, :3], ellipsoids[:, 3:]
-    distance = np.linalg.norm(points[:, None, :] - centers[None], axis=2)  # (P, K)
-    # Outside the inscribed sphere the surface is nearer than it, outside the bounding
-    # sphere farther (and inside the inscribed sphere the point is in the ellipsoid).
-    if (distance - semi_axes.min(axis=1) < clearance).any():
+    offsets = points[:, None, :] - ellipsoids[None, :, :3]  # (P, K, 3)
+    norm = np.sqrt(((offsets / ellipsoids[None, :, 3:]) ** 2).sum(axis=2))
+    upper = np.linalg.norm(offsets, axis=2) * (1.0 - 1.0 / np.maximum(norm, 1e-12))
+    if ((norm <= 1.0) | (upper < clearance)).any():
         return True
-    near = distance - semi_axes.max(axis=1) < clearance
+    near = ellipsoids[None, :, 3:].min(axis=2) * (norm - 1.0) < clearance
     for k in np.flatnonzero(near.any(axis=0)):
         solid = Obstacles3D(np.zeros((0, 5)), np.zeros((0, 7)), ellipsoids[k : k + 1])
         if sphere_clearance(points[near[:, k]], solid).min() < clearance:
