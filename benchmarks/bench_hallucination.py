@@ -1,11 +1,16 @@
-"""Reconstruction targets of the shipped hallucinators on freshly collected plans.
+"""Reconstruction targets of the shipped hallucinators on plans they never saw.
 
     python benchmarks/bench_hallucination.py --minutes 4 --seed 7
+    python benchmarks/bench_hallucination.py --models quadrotor-2.0 \
+        --plans out/uav/ego-5-seed1/plans.npz
 
-Collects new open-space plans with a seed the hallucinators never saw, runs
-``evaluate_hallucinator`` (what ``lflh hallucinate eval`` runs) and prints the metrics with
-the issue's targets: cross-track reconstruction at most 1/3 of the no-obstacle baseline,
-total reconstruction at most 1/2, valid fraction at least 0.9.
+Jackal models: collects new open-space plans with a seed the hallucinators never saw.
+Quadrotor models: a flight takes minutes of wall time to simulate, so they are evaluated
+on a plans file of another seed given with ``--plans`` (``lflh uav collect --minutes 5
+--seed 1 --out out/uav/ego-5-seed1``). Runs ``evaluate_hallucinator`` (what ``lflh
+hallucinate eval`` runs) and prints the metrics with the issue's targets: cross-track
+reconstruction at most 1/3 of the no-obstacle baseline, total reconstruction at most 1/2,
+valid fraction at least 0.9.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import argparse
 import time
 
 from lflh_drake.diagrams.open_space_collection import CollectionSettings, run_collection
+from lflh_drake.hallucination.setups import load_plans_for
 from lflh_drake.hallucination.training import evaluate_hallucinator, load_hallucinator
 from lflh_drake.models import resolve_model
 
@@ -23,25 +29,31 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--models", nargs="+", default=["jackal-1.0", "jackal-2.0"])
+    parser.add_argument("--plans", default=None, help="held-out plans.npz (quadrotor models)")
     args = parser.parse_args()
     header = (
-        f"{'model':>11} {'plans':>6} {'recon':>7} {'no-obs':>7} {'ratio':>6} "
+        f"{'model':>13} {'plans':>6} {'recon':>7} {'no-obs':>7} {'ratio':>6} "
         f"{'x-recon':>8} {'x-no-obs':>8} {'x-ratio':>7} {'valid':>6} {'eval s':>7}"
     )
     print(header)
     for name in args.models:
         hallucinator = load_hallucinator(resolve_model(name, "hallucinator"))
-        max_speed = float(hallucinator.provenance.get("max_speed", name.split("-")[-1]))
-        plans = run_collection(
-            CollectionSettings(max_speed=max_speed, minutes=args.minutes, seed=args.seed)
-        )
+        if hallucinator.encoder.config.robot == "jackal":
+            max_speed = float(hallucinator.provenance.get("max_speed", name.split("-")[-1]))
+            plans = run_collection(
+                CollectionSettings(max_speed=max_speed, minutes=args.minutes, seed=args.seed)
+            )
+        elif args.plans is None:
+            parser.error(f"{name} is a {hallucinator.encoder.config.robot} model: give --plans")
+        else:
+            _, plans = load_plans_for(args.plans, hallucinator.encoder.config, name)
         started = time.perf_counter()
         m = evaluate_hallucinator(hallucinator, plans, seed=args.seed)
         elapsed = time.perf_counter() - started
         ratio = m["recon_rmse_m"] / m["no_obstacle_rmse_m"]
         cross = m["recon_cross_track_rmse_m"] / m["no_obstacle_cross_track_rmse_m"]
         print(
-            f"{name:>11} {m['n_plans']:>6d} {m['recon_rmse_m']:>7.3f} "
+            f"{name:>13} {m['n_plans']:>6d} {m['recon_rmse_m']:>7.3f} "
             f"{m['no_obstacle_rmse_m']:>7.3f} {ratio:>6.2f} "
             f"{m['recon_cross_track_rmse_m']:>8.3f} {m['no_obstacle_cross_track_rmse_m']:>8.3f} "
             f"{cross:>7.2f} {m['valid_fraction']:>6.2f} {elapsed:>7.1f}"
