@@ -17,6 +17,13 @@ under the ``challenge`` or ``paper`` protocol (see
 ``DIR/replays/world_WWW_trial_T.html``
     with ``--record``: a self-contained Meshcat replay of every run.
 
+``--realism`` picks the simulated robot (:mod:`lflh_drake.realism`): ``ideal`` (the
+kinematic plant, zero latency; the default) or ``jackal`` (the multibody Jackal, the
+LiDAR at 50 Hz, a 0.1 +- 0.01 s sensor-to-wheel delay); ``--latency``,
+``--latency-jitter`` and ``--friction`` adjust ``jackal``. It is recorded in
+``settings.json`` and is part of the resume identity (a folder written before the flag
+existed counts as ``ideal``).
+
 Re-running with the same ``--out`` skips the runs that already have a row without error
 (the latest row of a (world, trial) counts), so an interrupted evaluation loses at most
 its in-flight runs; runs that ended in an error are retried.
@@ -95,7 +102,11 @@ _IDENTITY_KEYS = (
     "deployment_config",
     "weights_sha256",
     "footprint",
+    "realism",
+    "realism_config",
 )
+# Identity keys a folder written before realism existed lacks; it ran ``ideal``.
+_REALISM_KEYS = ("realism", "realism_config")
 PLANNER_CHOICES = ("lflh", "dwa")
 DWA_CONFIG_CHOICES = ("barn", "fast")
 
@@ -300,6 +311,8 @@ def evaluate(
     time_limit: float | None = None,
     goal_tolerance: float | None = None,
     lidar_noise_std: float | None = None,
+    realism: str = "ideal",
+    realism_config: Mapping | None = None,
     record: bool = False,
     progress: bool = True,
     progress_label: str = "evaluate",
@@ -325,6 +338,10 @@ def evaluate(
         footprint: the collision monitor's box, ``"barn"`` (0.458 x 0.416 m, BARN's
             Gazebo model) or ``"outer"`` (0.508 x 0.430 m, with fenders).
         time_limit, goal_tolerance: override the protocol's.
+        realism: ``"ideal"`` or ``"jackal"`` (:data:`~lflh_drake.realism.REALISM_PRESETS`).
+        realism_config: overrides of the realism preset, keys of
+            :data:`~lflh_drake.realism.REALISM_OVERRIDES` (``delay``, ``jitter`` (s),
+            ``lidar_rate_hz``, ``ground_friction``, ...); recorded in the settings.
         record: write a Meshcat replay of every run under ``out_dir/replays``.
         progress_label: the progress bar's name (``lflh compare`` names the method).
         planner_factory, global_planner_factory: custom planners, as picklable
@@ -368,7 +385,8 @@ def evaluate(
     overrides = _deployment_overrides(deployment, deployment_config) if is_lflh else {}
     if footprint not in FOOTPRINTS:
         raise EvaluationError(f"--footprint {footprint!r}: expected one of {list(FOOTPRINTS)}")
-    # Validates protocol, time limit and tolerance.
+    realism_overrides = {k: float(v) for k, v in dict(realism_config or {}).items()}
+    # Validates protocol, time limit, tolerance, realism and latency.
     try:
         template = EpisodeSettings(
             protocol=protocol,
@@ -381,6 +399,8 @@ def evaluate(
             deployment_overrides=tuple(sorted(overrides.items())),
             footprint=footprint,
             lidar_noise_std=lidar_noise_std,
+            realism=realism,
+            realism_overrides=tuple(sorted(realism_overrides.items())),
         )
     except ValueError as error:
         raise EvaluationError(str(error)) from None
@@ -406,8 +426,11 @@ def evaluate(
         "deployment_resolved": template.deployment_config.to_dict() if is_lflh else None,
         "weights_sha256": _weights_sha256(weights) if is_lflh else None,
         "footprint": footprint,
+        "realism": realism,
+        "realism_config": realism_overrides,
+        "realism_resolved": template.realism_config.to_dict(),
     }
-    shared.check_out_dir(out_dir, settings, _IDENTITY_KEYS, EvaluationError)
+    shared.check_out_dir(out_dir, settings, _identity_keys(out_dir, realism), EvaluationError)
     results_path = out_dir / "results.csv"
     existing = latest_rows(read_results(results_path)) if results_path.is_file() else {}
     runs = [(world, trial) for world in selected for trial in range(trials)]
@@ -453,6 +476,21 @@ def evaluate(
     )
     atomic_write_json(out_dir / "summary.json", shared.json_safe(summary))
     return summary
+
+
+def _identity_keys(out_dir: Path, realism: str) -> tuple[str, ...]:
+    """The resume identity; a folder from before ``--realism`` resumes as ``ideal``."""
+    import json
+
+    path = out_dir / "settings.json"
+    if realism == "ideal" and path.is_file():
+        try:
+            previous = json.loads(path.read_text())
+        except ValueError:
+            return _IDENTITY_KEYS  # check_out_dir names the unreadable file
+        if "realism" not in previous:
+            return tuple(key for key in _IDENTITY_KEYS if key not in _REALISM_KEYS)
+    return _IDENTITY_KEYS
 
 
 def _deployment_overrides(deployment: str, config: str | os.PathLike | Mapping | None) -> dict:
@@ -577,6 +615,8 @@ def _evaluate_from_args(args: argparse.Namespace) -> dict:
         footprint=args.footprint,
         time_limit=args.time_limit,
         goal_tolerance=args.goal_tolerance,
+        realism=args.realism,
+        realism_config=realism_overrides_from_args(args),
         record=args.record,
         progress=not args.quiet,
     )
@@ -635,6 +675,42 @@ def add_deployment_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="a .json or .toml table of SafetyConfig fields overriding the preset",
     )
+
+
+def add_realism_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--realism`` and the overrides of its ``jackal`` preset."""
+    from lflh_drake.realism import DEFAULT_REALISM, REALISM_PRESETS
+
+    parser.add_argument(
+        "--realism",
+        default=DEFAULT_REALISM,
+        choices=list(REALISM_PRESETS),
+        help="the simulated robot: ideal (kinematic plant, zero latency; default) or jackal "
+        "(multibody Jackal, LiDAR at 50 Hz, 0.1 +- 0.01 s sensor-to-wheel delay)",
+    )
+    parser.add_argument(
+        "--latency", type=float, default=None, metavar="S", help="jackal: sensor-to-wheel delay"
+    )
+    parser.add_argument(
+        "--latency-jitter",
+        type=float,
+        default=None,
+        metavar="S",
+        help="jackal: half-width of the uniform per-command delay jitter",
+    )
+    parser.add_argument(
+        "--friction", type=float, default=None, metavar="MU", help="jackal: wheel-ground friction"
+    )
+
+
+def realism_overrides_from_args(args: argparse.Namespace) -> dict[str, float]:
+    """The realism overrides given on the command line (none if absent)."""
+    given = {
+        "delay": getattr(args, "latency", None),
+        "jitter": getattr(args, "latency_jitter", None),
+        "ground_friction": getattr(args, "friction", None),
+    }
+    return {key: value for key, value in given.items() if value is not None}
 
 
 def add_evaluate_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -696,6 +772,7 @@ def add_evaluate_parser(subparsers: argparse._SubParsersAction) -> argparse.Argu
         metavar="M",
         help="override the world set's goal tolerance (1.0 m for BARN)",
     )
+    add_realism_arguments(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=run_evaluate)
     return parser

@@ -19,7 +19,11 @@ import argparse
 import time
 from pathlib import Path
 
-from lflh_drake.evaluation import add_deployment_arguments
+from lflh_drake.evaluation import (
+    add_deployment_arguments,
+    add_realism_arguments,
+    realism_overrides_from_args,
+)
 from lflh_drake.robots import FOOTPRINTS
 from lflh_drake.synthesis import add_synthesis_arguments
 
@@ -84,6 +88,8 @@ def run_pipeline(args: argparse.Namespace) -> int:
         weights=str(planner),
         deployment=args.deployment,
         deployment_config=args.deployment_config,
+        realism=args.realism,
+        realism_config=realism_overrides_from_args(args),
         progress=progress,
     )
     print(
@@ -116,6 +122,16 @@ def run_compare(args: argparse.Namespace) -> int:
         ("DWA 2.0", "dwa", {"dwa_config": "fast"}, out / "dwa" / "2.0"),
         ("DWA 0.5", "dwa", {"dwa_config": "barn"}, out / "dwa" / "0.5"),
     ]
+    # Each realism (and its overrides) gets its own folders too: out/lflh/2.0-jackal, ...
+    realism_overrides = realism_overrides_from_args(args)
+    if args.realism != "ideal" or realism_overrides:
+        suffix = "-".join(
+            [args.realism, *(f"{k}{v:g}" for k, v in sorted(realism_overrides.items()))]
+        )
+        methods = [
+            (label, planner, options, folder.with_name(f"{folder.name}-{suffix}"))
+            for label, planner, options, folder in methods
+        ]
     rows = []
     for label, planner, options, folder in methods:
         summary = evaluate(
@@ -127,12 +143,17 @@ def run_compare(args: argparse.Namespace) -> int:
             workers=args.workers,
             out_dir=folder,
             footprint=args.footprint,
+            realism=args.realism,
+            realism_config=realism_overrides,
             progress=not args.quiet,
             progress_label=label,
             **options,
         )
         rows.append((label, summary, folder))
-    print(f"\n{args.worlds} worlds {args.indices}, challenge protocol, one trial each")
+    print(
+        f"\n{args.worlds} worlds {args.indices}, challenge protocol, one trial each, "
+        f"realism {args.realism}"
+    )
     # Wall time of this invocation: runs resumed from an earlier one cost nothing here.
     print(f"{'method':<16} {'success':>8} {'time (s)':>14} {'BARN score':>11} {'wall (min)':>11}")
     for label, summary, _ in rows:
@@ -171,6 +192,7 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
         "--worlds", default="barn", help="'barn', 'tuning' or a world set .npz to evaluate on"
     )
     add_deployment_arguments(pipeline)
+    add_realism_arguments(pipeline)
     add_synthesis_arguments(pipeline)
     pipeline.add_argument("--workers", type=int, default=2)
     pipeline.add_argument("--seed", type=int, default=0)
@@ -185,6 +207,7 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
         "--footprint", default="barn", choices=sorted(FOOTPRINTS), help="the monitor's box"
     )
     add_deployment_arguments(compare)
+    add_realism_arguments(compare)
     compare.add_argument("--workers", type=int, default=2)
     compare.add_argument("--out", default="out/compare")
     compare.add_argument("--quiet", action="store_true")

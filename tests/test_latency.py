@@ -1,6 +1,8 @@
 """Latency and rates: the sensor sampler, the actuation delay (exact, with jitter), the
 realism presets' errors, and a `jackal` run that does not depend on the integrator step."""
 
+import argparse
+import json
 import math
 
 import numpy as np
@@ -10,11 +12,19 @@ from navigation_test_systems import (
     make_straight_line_global_planner,
     world_set_with_cylinders,
 )
+from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ZeroOrderHold
 
 from lflh_drake.diagrams.closed_loop_ugv import EpisodeSettings, run_episode
+from lflh_drake.evaluation import (
+    EvaluationError,
+    add_evaluate_parser,
+    evaluate,
+    read_results,
+    realism_overrides_from_args,
+)
 from lflh_drake.realism import (
     LatencyConfig,
     LatencyError,
@@ -167,3 +177,96 @@ def test_jackal_run_does_not_depend_on_the_integrator_step(slalom_world_set):
     # every input of the discrete plant changes at events only: the runs are the same
     np.testing.assert_allclose(coarse.states[-1], fine.states[-1], atol=1e-9)
     assert math.isfinite(coarse.min_clearance_m) and coarse.min_clearance_m < 1.0
+
+
+# --------------------------------------------------------------------------- --realism
+
+
+class NanPlanner(LeafSystem):
+    """Commands NaN: the multibody plant's state turns non-finite (a physics failure)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.DeclareVectorInputPort("scan", 720)
+        self.DeclareVectorInputPort("state", 5)
+        self.DeclareAbstractInputPort("global_path", AbstractValue.Make(np.zeros((0, 2))))
+        state = self.DeclareDiscreteState(np.full(2, np.nan))
+        self.DeclarePeriodicDiscreteUpdateEvent(0.04, 0.0, lambda context, state: None)
+        self.DeclareStateOutputPort("command", state)
+
+
+def make_nan_planner() -> NanPlanner:
+    return NanPlanner()
+
+
+def _evaluate(out_dir, **options):
+    return evaluate(
+        worlds="barn",
+        indices=[0],
+        out_dir=out_dir,
+        time_limit=1.0,
+        progress=False,
+        planner_factory=options.pop("planner_factory", make_pure_pursuit),
+        global_planner_factory=make_straight_line_global_planner,
+        **options,
+    )
+
+
+def test_realism_is_recorded_and_part_of_the_resume_identity(tmp_path):
+    summary = _evaluate(tmp_path, realism="jackal", realism_config={"delay": 0.12})
+    assert summary["runs"] == 1 and summary["errors"] == 0
+    settings = json.loads((tmp_path / "settings.json").read_text())
+    assert settings["realism"] == "jackal" and settings["realism_config"] == {"delay": 0.12}
+    assert settings["realism_resolved"]["plant"] == "multibody"
+    assert settings["realism_resolved"]["latency"]["delay"] == 0.12
+    for change in (
+        {"realism": "ideal", "realism_config": None},
+        {"realism_config": {"delay": 0.2}},
+    ):
+        options = {"realism": "jackal", "realism_config": {"delay": 0.12}, **change}
+        with pytest.raises(EvaluationError, match="other settings.*realism"):
+            _evaluate(tmp_path, **options)
+    # a folder from before --realism (no key) resumes as ideal
+    ideal = tmp_path / "ideal"
+    _evaluate(ideal)
+    settings = json.loads((ideal / "settings.json").read_text())
+    for key in ("realism", "realism_config", "realism_resolved"):
+        settings.pop(key)
+    (ideal / "settings.json").write_text(json.dumps(settings))
+    assert _evaluate(ideal)["skipped_done_runs"] == 1
+    with pytest.raises(EvaluationError, match="realism"):
+        _evaluate(ideal, realism="jackal")
+
+
+def test_realism_errors_before_any_run(tmp_path):
+    with pytest.raises(EvaluationError, match="realism must be one of"):
+        _evaluate(tmp_path, realism="gazebo")
+    with pytest.raises(EvaluationError, match="impossible"):
+        _evaluate(tmp_path, realism="jackal", realism_config={"delay": 0.02})
+    with pytest.raises(EvaluationError, match="ground_friction must be > 0"):
+        _evaluate(tmp_path, realism="jackal", realism_config={"ground_friction": 0.0})
+    assert not (tmp_path / "results.csv").exists()
+
+
+def test_a_physics_failure_is_an_error_row(tmp_path):
+    summary = _evaluate(tmp_path, realism="jackal", planner_factory=make_nan_planner)
+    assert summary["runs"] == 1 and summary["errors"] == 1
+    (row,) = read_results(tmp_path / "results.csv")
+    assert row["error"].startswith(("PhysicsError", "RuntimeError"))
+
+
+def test_cli_realism_flags_reach_the_settings(tmp_path):
+    parser = argparse.ArgumentParser()
+    add_evaluate_parser(parser.add_subparsers())
+    args = parser.parse_args(
+        ["evaluate", "--planner", "dwa", "--out", str(tmp_path), "--realism", "jackal"]
+        + ["--latency", "0.15", "--latency-jitter", "0.02", "--friction", "0.8"]
+    )
+    assert args.realism == "jackal"
+    assert realism_overrides_from_args(args) == {
+        "delay": 0.15,
+        "jitter": 0.02,
+        "ground_friction": 0.8,
+    }
+    with pytest.raises(SystemExit):
+        parser.parse_args(["evaluate", "--planner", "dwa", "--out", "x", "--realism", "gz"])
