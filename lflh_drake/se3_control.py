@@ -20,18 +20,17 @@ Rx(roll). Units SI.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.trajectories import Trajectory
 
-from lflh_drake.odometry import wrap_angle
 from lflh_drake.robots import QuadrotorConfig
 
 STATE_SIZE = 12
 NUM_ROTORS = 4
-_E3 = np.array([0.0, 0.0, 1.0])
 
 
 def rotation_from_rpy(rpy: np.ndarray) -> np.ndarray:
@@ -92,15 +91,31 @@ def _check_state(state: np.ndarray) -> np.ndarray:
 
 
 def kinematics_from_state(state: np.ndarray) -> QuadrotorKinematics:
-    """Split a QuadrotorPlant state (12,) into p_WB, v_WB, R_WB and w_B."""
+    """Split a QuadrotorPlant state (12,) into p_WB, v_WB, R_WB and w_B.
+
+    The same maps as :func:`rotation_from_rpy` and :func:`body_rates_from_rpy_rates`, on
+    Python floats: the controller calls this at 100 Hz, where numpy's per-call overhead
+    on 3-vectors was most of the cost.
+    """
     state = _check_state(state)
-    rpy = state[3:6]
-    return QuadrotorKinematics(
-        p_WB=state[0:3],
-        v_WB=state[6:9],
-        R_WB=rotation_from_rpy(rpy),
-        w_B=body_rates_from_rpy_rates(rpy, state[9:12]),
+    roll, pitch, yaw, roll_dot, pitch_dot, yaw_dot = state[3:6].tolist() + state[9:12].tolist()
+    cr, cp, cy = math.cos(roll), math.cos(pitch), math.cos(yaw)
+    sr, sp, sy = math.sin(roll), math.sin(pitch), math.sin(yaw)
+    R_WB = np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
     )
+    w_B = np.array(
+        [
+            roll_dot - sp * yaw_dot,
+            cr * pitch_dot + sr * cp * yaw_dot,
+            -sr * pitch_dot + cr * cp * yaw_dot,
+        ]
+    )
+    return QuadrotorKinematics(p_WB=state[0:3], v_WB=state[6:9], R_WB=R_WB, w_B=w_B)
 
 
 def pose_from_state(state: np.ndarray) -> RigidTransform:
@@ -145,6 +160,12 @@ def sample_reference(trajectory: Trajectory, t: float) -> tuple[np.ndarray, ...]
     )
 
 
+def reference_position(trajectory: Trajectory, t: float) -> np.ndarray:
+    """p (3,) of a position trajectory at time t, held at its ends (what
+    :func:`sample_reference` gives first, without the derivatives)."""
+    return trajectory.value(min(max(t, trajectory.start_time()), trajectory.end_time()))[:, 0]
+
+
 def yaw_toward_flight_direction(
     last_yaw: float, chord_W: np.ndarray, dt: float, config: QuadrotorConfig
 ) -> tuple[float, float]:
@@ -156,31 +177,44 @@ def yaw_toward_flight_direction(
     turn per step is at most ``config.max_yaw_rate * dt``, the short way round.
     Returns (yaw in [-pi, pi), yaw rate in rad/s).
     """
-    if np.hypot(chord_W[0], chord_W[1]) < config.yaw_hold_distance:
-        return float(wrap_angle(last_yaw)), 0.0
+    chord_x, chord_y = float(chord_W[0]), float(chord_W[1])
+    if math.hypot(chord_x, chord_y) < config.yaw_hold_distance:
+        return _wrap(float(last_yaw)), 0.0
     max_step = config.max_yaw_rate * dt
-    step = float(
-        np.clip(wrap_angle(np.arctan2(chord_W[1], chord_W[0]) - last_yaw), -max_step, max_step)
-    )
-    return float(wrap_angle(last_yaw + step)), step / dt
+    step = min(max(_wrap(math.atan2(chord_y, chord_x) - last_yaw), -max_step), max_step)
+    return _wrap(last_yaw + step), step / dt
 
 
-def _vee(matrix: np.ndarray) -> np.ndarray:
-    return np.array([matrix[2, 1], matrix[0, 2], matrix[1, 0]])
+# The control update works on Python floats and 3-tuples: numpy's per-call overhead on
+# 3-vectors (~1-2 us an operation, ~40 us for np.cross) made up most of its cost.
+Vector3 = tuple[float, float, float]
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    # np.cross costs ~40 us on 3-vectors: seven calls were most of a control update.
+def _wrap(angle: float) -> float:
+    """:func:`~lflh_drake.odometry.wrap_angle` of one float."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _cross(a: Vector3, b: Vector3) -> Vector3:
     a0, a1, a2 = a
     b0, b1, b2 = b
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    return (a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0)
 
 
-def _unit_and_rate(vector: np.ndarray, rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _dot(a: Vector3, b: Vector3) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _add(a: Vector3, b: Vector3) -> Vector3:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _unit_and_rate(vector: Vector3, rate: Vector3) -> tuple[Vector3, Vector3]:
     """u = vector / |vector| and its time derivative."""
-    norm = np.linalg.norm(vector)
-    unit = vector / norm
-    return unit, (rate - unit * (unit @ rate)) / norm
+    norm = math.sqrt(_dot(vector, vector))
+    unit = (vector[0] / norm, vector[1] / norm, vector[2] / norm)
+    along = _dot(unit, rate)
+    return unit, tuple((r - u * along) / norm for r, u in zip(rate, unit, strict=True))
 
 
 @dataclass(frozen=True)
@@ -206,29 +240,37 @@ def desired_attitude(
     b1_c is the yaw direction (cos yaw_d, sin yaw_d, 0) projected normal to b3_c.
     """
     c = config
-    e_v = kinematics.v_WB - reference.v_d
-    desired = -c.k_x * (kinematics.p_WB - reference.p_d) - c.k_v * e_v + reference.a_d
-    desired = desired + c.gravity * _E3
-    b3 = kinematics.R_WB[:, 2]
-    thrust = c.mass * float(desired @ b3)
-    acceleration = thrust / c.mass * b3 - c.gravity * _E3
-    desired_rate = -c.k_x * e_v - c.k_v * (acceleration - reference.a_d) + reference.j_d
+    p, v = kinematics.p_WB.tolist(), kinematics.v_WB.tolist()
+    p_d, v_d, a_d, j_d = (
+        np.asarray(x, dtype=float).tolist()
+        for x in (reference.p_d, reference.v_d, reference.a_d, reference.j_d)
+    )
+    e_v = [v[i] - v_d[i] for i in range(3)]
+    desired = [-c.k_x * (p[i] - p_d[i]) - c.k_v * e_v[i] + a_d[i] for i in range(3)]
+    desired[2] += c.gravity
+    b3 = tuple(kinematics.R_WB[:, 2].tolist())
+    thrust = c.mass * _dot(desired, b3)
+    acceleration = [thrust / c.mass * b3[i] for i in range(3)]
+    acceleration[2] -= c.gravity
+    desired_rate = [-c.k_x * e_v[i] - c.k_v * (acceleration[i] - a_d[i]) + j_d[i] for i in range(3)]
     # A commanded free fall (A ~ 0) leaves the direction free: keep the current one.
-    if np.linalg.norm(desired) < 1e-6:
-        desired, desired_rate = b3, np.zeros(3)
+    if math.sqrt(_dot(desired, desired)) < 1e-6:
+        desired, desired_rate = b3, (0.0, 0.0, 0.0)
     b3_c, b3_c_dot = _unit_and_rate(desired, desired_rate)
 
-    cos_yaw, sin_yaw = np.cos(reference.yaw_d), np.sin(reference.yaw_d)
-    b1_d = np.array([cos_yaw, sin_yaw, 0.0])
-    b1_d_dot = reference.yaw_rate_d * np.array([-sin_yaw, cos_yaw, 0.0])
+    cos_yaw, sin_yaw = math.cos(reference.yaw_d), math.sin(reference.yaw_d)
+    b1_d = (cos_yaw, sin_yaw, 0.0)
+    b1_d_dot = (-reference.yaw_rate_d * sin_yaw, reference.yaw_rate_d * cos_yaw, 0.0)
     b2_c, b2_c_dot = _unit_and_rate(
-        _cross(b3_c, b1_d), _cross(b3_c_dot, b1_d) + _cross(b3_c, b1_d_dot)
+        _cross(b3_c, b1_d), _add(_cross(b3_c_dot, b1_d), _cross(b3_c, b1_d_dot))
     )
     b1_c = _cross(b2_c, b3_c)
-    b1_c_dot = _cross(b2_c_dot, b3_c) + _cross(b2_c, b3_c_dot)
-    R_WC = np.column_stack([b1_c, b2_c, b3_c])
-    R_WC_dot = np.column_stack([b1_c_dot, b2_c_dot, b3_c_dot])
-    return DesiredAttitude(thrust, R_WC, _vee(R_WC.T @ R_WC_dot))
+    b1_c_dot = _add(_cross(b2_c_dot, b3_c), _cross(b2_c, b3_c_dot))
+    R_WC = np.array([b1_c, b2_c, b3_c]).T
+    # vee(R_WC^T dR_WC/dt): entry (i, j) of R^T dR is column i of R dotted with column j
+    # of dR.
+    w_C = np.array([_dot(b3_c, b2_c_dot), _dot(b1_c, b3_c_dot), _dot(b2_c, b1_c_dot)])
+    return DesiredAttitude(thrust, R_WC, w_C)
 
 
 def se3_tracking_control(
@@ -243,14 +285,26 @@ def se3_tracking_control(
     and inertia (see :class:`QuadrotorConfig`).
     """
     c = config
-    R = kinematics.R_WB
-    w = kinematics.w_B
     target = desired_attitude(kinematics, reference, config)
-    e_R = 0.5 * _vee(target.R_WC.T @ R - R.T @ target.R_WC)
-    w_c_B = R.T @ target.R_WC @ target.w_C
-    e_w = w - w_c_B
-    J = np.asarray(c.inertia)  # diagonal: J @ x is J * x
-    moment = J * (-c.k_R * e_R - c.k_Omega * e_w) + _cross(w, J * w) - J * _cross(w, w_c_B)
+    R_CB = target.R_WC.T @ kinematics.R_WB  # R_c^T R; its transpose is R^T R_c
+    e_R = (
+        0.5 * (R_CB[2, 1] - R_CB[1, 2]),
+        0.5 * (R_CB[0, 2] - R_CB[2, 0]),
+        0.5 * (R_CB[1, 0] - R_CB[0, 1]),
+    )
+    w_c_B = tuple((R_CB.T @ target.w_C).tolist())
+    w = tuple(kinematics.w_B.tolist())
+    J = tuple(float(x) for x in c.inertia)  # diagonal: J @ x is J * x
+    J_w = (J[0] * w[0], J[1] * w[1], J[2] * w[2])
+    gyroscopic, transport = _cross(w, J_w), _cross(w, w_c_B)
+    moment = np.array(
+        [
+            J[i] * (-c.k_R * e_R[i] - c.k_Omega * (w[i] - w_c_B[i]))
+            + gyroscopic[i]
+            - J[i] * transport[i]
+            for i in range(3)
+        ]
+    )
     return target.thrust, moment
 
 
@@ -286,16 +340,22 @@ def rotor_forces_from_wrench(
     clipped rotor by rotor.
     """
     c = config
-    mx, my, mz = moment_B
+    mx, my, mz = (float(m) for m in moment_B)
     lift = 2.0 * c.arm_length * c.thrust_coefficient
-    collective = thrust / (4.0 * c.thrust_coefficient)
-    tilt = collective + np.array([-my, mx, my, -mx]) / lift
+    collective = float(thrust) / (4.0 * c.thrust_coefficient)
+    tilt = [collective + m / lift for m in (-my, mx, my, -mx)]
     # The yaw moment adds the same amount to rotors 0 and 2 and takes it from 1 and 3.
-    yaw_sign = np.sign(mz) * np.array([1.0, -1.0, 1.0, -1.0])
+    sign = (mz > 0.0) - (mz < 0.0)
+    yaw_sign = [sign * s for s in (1.0, -1.0, 1.0, -1.0)]
     yaw_per_rotor = abs(mz) / (4.0 * c.moment_coefficient)
     low, high = c.min_rotor_force, c.max_rotor_force
     scale = 0.0
-    if np.all(tilt >= low) and np.all(tilt <= high):
-        room = float(np.min(np.where(yaw_sign > 0.0, high - tilt, tilt - low)))
+    if all(low <= f <= high for f in tilt):
+        room = min(high - f if s > 0.0 else f - low for f, s in zip(tilt, yaw_sign, strict=True))
         scale = 1.0 if yaw_per_rotor <= room else room / yaw_per_rotor
-    return np.clip(tilt + scale * yaw_per_rotor * yaw_sign, low, high)
+    return np.array(
+        [
+            min(max(f + scale * yaw_per_rotor * s, low), high)
+            for f, s in zip(tilt, yaw_sign, strict=True)
+        ]
+    )

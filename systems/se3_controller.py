@@ -13,6 +13,7 @@ from lflh_drake.se3_control import (
     STATE_SIZE,
     FlatReference,
     kinematics_from_state,
+    reference_position,
     rotor_forces_from_wrench,
     sample_reference,
     se3_tracking_control,
@@ -81,7 +82,7 @@ class Se3Controller(LeafSystem):
         t = context.get_time()
         trajectory = self._reference_port.Eval(context)
         p_d, v_d, a_d, j_d = sample_reference(trajectory, t)
-        ahead = sample_reference(trajectory, t + c.yaw_lookahead)[0]
+        ahead = reference_position(trajectory, t + c.yaw_lookahead)
         last_yaw = context.get_discrete_state(self._yaw_index).GetAtIndex(0)
         yaw, yaw_rate = yaw_toward_flight_direction(last_yaw, ahead - p_d, c.control_period, c)
         thrust, moment = se3_tracking_control(

@@ -15,6 +15,7 @@ from lflh_drake.se3_control import (
     desired_attitude,
     kinematics_from_state,
     pose_from_state,
+    reference_position,
     rotation_from_rpy,
     rotor_forces_from_wrench,
     sample_reference,
@@ -230,3 +231,6 @@ def test_sample_reference_holds_ends_and_checks_shape():
         np.testing.assert_array_equal(np.concatenate([v, a, j]), 0.0)
     with pytest.raises(ValueError, match="3 rows and 1 column"):
         sample_reference(PiecewisePolynomial(np.zeros((2, 1))), 0.0)
+    # The position alone, as the yaw's look-ahead takes it.
+    for t, expected in ((0.0, [0, 0, 1]), (2.0, [1, 2, 1]), (5.0, [2, 4, 1])):
+        np.testing.assert_allclose(reference_position(trajectory, t), expected)
