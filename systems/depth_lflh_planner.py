@@ -214,6 +214,11 @@ class DepthLfLHPlanner(LeafSystem):
         self.ValidateContext(context)
         return context.get_abstract_state(self._memory_index).get_value()
 
+    def set_memory(self, context: Context, memory: DepthLfLHMemory) -> None:
+        """Replace the planner's memory in ``context`` (e.g. with :meth:`step`'s)."""
+        self.ValidateContext(context)
+        context.get_mutable_abstract_state(self._memory_index).set_value(memory)
+
     def propose(self, context: Context) -> LocalPlan:
         """f_theta's plan (W, absolute time) from ``context``'s inputs, unchecked."""
         state = np.asarray(self._state_port.Eval(context), dtype=float)
@@ -222,7 +227,7 @@ class DepthLfLHPlanner(LeafSystem):
             state, self._goal_port.Eval(context), config.local_goal_distance
         )
         depth = depth_network_input(self._depth_image(context), config)
-        with torch.no_grad():
+        with torch.inference_mode():
             control_P = self._network(
                 depth,
                 torch.as_tensor(goal[None], dtype=torch.float32),
@@ -250,6 +255,11 @@ class DepthLfLHPlanner(LeafSystem):
         return DepthView.of(self._depth_image(context), self._camera, X_WC)
 
     def _update(self, context: Context, state: State) -> None:
+        state.get_mutable_abstract_state(self._memory_index).set_value(self.step(context))
+
+    def step(self, context: Context) -> DepthLfLHMemory:
+        """One planning step on ``context``'s inputs and memory: the next memory (what
+        the periodic update stores; benchmarks call it directly)."""
         started = _time.thread_time()
         previous = self.memory(context)
         x = np.asarray(self._state_port.Eval(context), dtype=float)
@@ -278,8 +288,7 @@ class DepthLfLHPlanner(LeafSystem):
             planning_time_s=counts.planning_time_s + _time.thread_time() - started,
             branch=decision.branch,
         )
-        memory = DepthLfLHMemory(decision.plan, decision.state, status)
-        state.get_mutable_abstract_state(self._memory_index).set_value(memory)
+        return DepthLfLHMemory(decision.plan, decision.state, status)
 
     def _calc_reference(self, context: Context, output: AbstractValue) -> None:
         plan = self.memory(context).plan

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from lflh_drake.depth_rendering import camera_pose, render_depth
+from lflh_drake.depth_rendering import camera_pose, depth_to_points, render_depth
 from lflh_drake.geometry3d import Obstacles3D
 from lflh_drake.navigation.ego_local_planner import LocalPlan
 from lflh_drake.robots import QUADROTOR, DepthCameraConfig
@@ -231,3 +231,13 @@ def test_a_plan_out_of_view_is_not_clear():
     assert config.blind_reach < refused <= config.blind_reach + 0.06
     unseen_ok = FlightSafetyConfig(require_seen=False)
     assert plan_collision_time(sideways, 0.0, view, RADIUS, unseen_ok) == math.inf
+
+
+def test_view_points_are_the_image_points_within_reach():
+    view = _view(_pillar(2.0, 0.0))
+    every = depth_to_points(view.depth, CAMERA, view.X_WC)
+    np.testing.assert_allclose(view.points_W, every, atol=1e-9)
+    near = _view(_pillar(2.0, 0.0)).points_within(2.0)
+    depth = view.depth[view.depth > 0.0]
+    assert near.shape[1] == np.count_nonzero(depth <= 2.0) < every.shape[1]
+    np.testing.assert_allclose(near, every[:, depth <= 2.0], atol=1e-9)

@@ -191,25 +191,53 @@ def first_collision_time(
     return float(times[np.argmax(hit)]) if hit.any() else math.inf
 
 
-@dataclass(frozen=True)
 class DepthView:
-    """What one depth image shows: its points ``points_W`` (3, P) in W, taken by
-    ``camera`` from ``X_WC`` (4, 4)."""
+    """What one depth image ``depth`` (H, W, m along the optical axis, 0: no return) of
+    ``camera`` taken from ``X_WC`` shows: its points in W, computed once per reach.
 
-    points_W: np.ndarray
-    X_WC: np.ndarray
-    camera: DepthCameraConfig
+    A check needs only the points that a body sphere on the plan can touch, and a point
+    at Euclidean distance <= d from the camera has a depth <= d, so only those pixels are
+    back-projected (:meth:`points_within`): over a 1 s horizon at 2 m/s, the pixels
+    nearer than about 2.5 m, not the whole image.
+    """
+
+    def __init__(
+        self, depth: np.ndarray, camera: DepthCameraConfig, X_WC: RigidTransform | np.ndarray
+    ) -> None:
+        depth = np.asarray(depth)
+        if depth.shape != (camera.height, camera.width):
+            raise ValueError(
+                f"DepthView: depth must have shape ({camera.height}, {camera.width}), "
+                f"got {depth.shape}"
+            )
+        self.depth = depth
+        self.camera = camera
+        self.X_WC = X_WC.GetAsMatrix4() if hasattr(X_WC, "GetAsMatrix4") else np.asarray(X_WC)
+        self._reach = -math.inf
+        self._points = np.zeros((3, 0))
 
     @classmethod
     def of(
         cls, depth: np.ndarray, camera: DepthCameraConfig, X_WC: RigidTransform | np.ndarray
     ) -> DepthView:
-        """The view of ``depth`` (H, W) of ``camera`` at X_WC
-        (:func:`~lflh_drake.depth_rendering.depth_to_points`)."""
-        from lflh_drake.depth_rendering import depth_to_points
+        return cls(depth, camera, X_WC)
 
-        matrix = X_WC.GetAsMatrix4() if hasattr(X_WC, "GetAsMatrix4") else np.asarray(X_WC)
-        return cls(depth_to_points(depth, camera, matrix), matrix, camera)
+    @property
+    def points_W(self) -> np.ndarray:
+        """(3, P) every returning pixel's point in W."""
+        return self.points_within(math.inf)
+
+    def points_within(self, reach: float) -> np.ndarray:
+        """(3, P) the points in W of the pixels whose depth is at most ``reach`` (m)
+        (and more: the points of the largest reach asked so far)."""
+        if reach > self._reach:
+            from lflh_drake.depth_rendering import pixel_rays
+
+            near = (self.depth > 0.0) & (self.depth <= reach)
+            p_C = pixel_rays(self.camera)[near] * self.depth[near][:, None].astype(float)
+            self._points = self.X_WC[:3, :3] @ p_C.T + self.X_WC[:3, 3:4]
+            self._reach = reach
+        return self._points
 
 
 def in_view(positions: ArrayLike, X_WC: np.ndarray, camera: DepthCameraConfig) -> np.ndarray:
@@ -247,7 +275,9 @@ def plan_collision_time(
     times = check_times(plan, time, config.horizon, config.max_sample_spacing)
     positions = plan.sample(times)
     heights = (config.ground_height, config.ceiling_height)
-    collision = first_collision_time(times, positions, view.points_W, radius, heights)
+    reach = float(np.linalg.norm(positions - view.X_WC[:3, 3], axis=1).max()) + radius
+    points_W = view.points_within(reach)
+    collision = first_collision_time(times, positions, points_W, radius, heights)
     if config.require_seen:
         far = np.linalg.norm(positions - positions[0], axis=1) > config.blind_reach
         unseen = far & ~in_view(positions, view.X_WC, view.camera)
