@@ -22,8 +22,11 @@ and state captured at the LiDAR's rate for both planners, and an
       ^   \\--state------------------------/      \\--capture_time--\\          |
       \\---------------------------- ActuationDelay <----- command ---+---------/
 
-Every input of the plant then changes only at discrete events and the plant steps in
-discrete time, so a run does not depend on the integrator's maximum step.
+The planners' state is the robot's own odometry
+(:class:`~lflh_drake.systems.online_odometry.OnlineOdometry`, fed by the true state and
+its noise source), so the costmap is built at the drifting estimate; the LiDAR and the
+monitors use the truth. Every input of the plant changes only at discrete events and the
+plant steps in discrete time, so a run does not depend on the integrator's maximum step.
 
 Any local planner with the contract below fits: input ports ``scan`` (720 ranges, m),
 ``state`` (x, y, yaw, v, omega), ``global_path`` (abstract (N, 2) ndarray, world frame),
@@ -79,13 +82,21 @@ from lflh_drake.planner.safety import (
     SafetyConfig,
     deployment_config,
 )
-from lflh_drake.realism import DEFAULT_REALISM, REALISM_PRESETS, RealismConfig, realism_config
+from lflh_drake.realism import (
+    DEFAULT_REALISM,
+    REALISM_PRESETS,
+    RealismConfig,
+    realism_config,
+    trial_realism,
+    unit_scale_noise,
+)
 from lflh_drake.robots import FOOTPRINTS, JACKAL, JackalConfig
 from lflh_drake.systems.actuation_delay import ActuationDelay
 from lflh_drake.systems.jackal_meshcat_visualizer import JackalMeshcatVisualizer
 from lflh_drake.systems.jackal_multibody import JackalMultibody, add_jackal_multibody
 from lflh_drake.systems.jackal_plant import JackalPlant
 from lflh_drake.systems.lidar import Lidar2D
+from lflh_drake.systems.online_odometry import OnlineOdometry
 from lflh_drake.systems.sensor_sampler import SensorSampler
 from lflh_drake.worlds.barn import StartGoal, World, WorldSet
 
@@ -191,6 +202,7 @@ class ClosedLoopHandles:
     realism: RealismConfig = field(default_factory=RealismConfig)
     sampler: SensorSampler | None = None  # None in the ideal loop
     delay: ActuationDelay | None = None  # None in the ideal loop
+    odometry: OnlineOdometry | None = None  # None where planners see the true state
 
     def initialize_context(self, diagram: Diagram, context: Context, seed: int = 0) -> None:
         """Seed the random sources and place the robot at rest at ``start_pose``."""
@@ -201,6 +213,10 @@ class ClosedLoopHandles:
         )
         if self.delay is not None:
             self.delay.set_seed(self.delay.GetMyMutableContextFromRoot(context), seed)
+        if self.odometry is not None:
+            self.odometry.set_unit_scale_noise(
+                self.odometry.GetMyMutableContextFromRoot(context), unit_scale_noise(seed)
+            )
 
     def state(self, context: Context) -> np.ndarray:
         """The plant's (x, y, yaw, v, omega) in the root ``context``."""
@@ -245,7 +261,8 @@ def build_closed_loop(
         collision_footprint: the multibody robot's collision box (length, width) (m);
             default ``robot.collision_footprint``.
 
-    The diagram exports ``state``, ``scan`` and ``command`` (the command the plant gets).
+    The diagram exports ``state`` (the truth), ``scan`` and ``planner_state`` (what the
+    planners see) and ``command`` (what the plant gets).
     """
     start_pose = np.asarray(start_pose, dtype=float).reshape(3)
     goal_xy = np.asarray(goal_xy, dtype=float).reshape(2)
@@ -286,6 +303,15 @@ def build_closed_loop(
         )
         builder.Connect(noise.get_output_port(0), lidar.GetInputPort("noise"))
     scan, state = lidar.GetOutputPort("scan"), plant.GetOutputPort("state")
+    odometry = None
+    if realism.odometry:
+        odometry = builder.AddNamedSystem("odometry", OnlineOdometry(robot.odometry))
+        odometry_noise = builder.AddNamedSystem(
+            "odometry_noise", RandomSource(RandomDistribution.kGaussian, 5, odometry.period)
+        )
+        builder.Connect(odometry_noise.get_output_port(0), odometry.GetInputPort("noise"))
+        builder.Connect(state, odometry.GetInputPort("state"))
+        state = odometry.GetOutputPort("state")
     sampler = None
     if latency is not None:
         sampler = builder.AddNamedSystem(
@@ -324,6 +350,7 @@ def build_closed_loop(
         branch_log = LogVectorOutput(local_planner.GetOutputPort("branch"), builder, log_period)
     builder.ExportOutput(plant.GetOutputPort("state"), "state")
     builder.ExportOutput(scan, "scan")
+    builder.ExportOutput(state, "planner_state")
     builder.ExportOutput(command, "command")
 
     visualizer = None
@@ -358,6 +385,7 @@ def build_closed_loop(
         realism=realism,
         sampler=sampler,
         delay=delay,
+        odometry=odometry,
     )
     return builder.Build(), handles
 
@@ -578,7 +606,7 @@ def run_episode(
         lidar_noise_std=settings.lidar_noise_std,
         meshcat=meshcat,
         goal_tolerance=tolerance,
-        realism=settings.realism_config,
+        realism=trial_realism(settings.realism_config, settings.effective_seed),
         control_period=settings.control_period if planner_factory is None else None,
         collision_footprint=settings.collision_footprint,
     )

@@ -4,7 +4,11 @@
   scan of that instant, their command acting on the next integration step.
 - ``jackal``: the multibody plant (``JackalMultibody``: skid steering, motor limits,
   discrete steps), the LiDAR at its own rate with the planners acting on the latest
-  complete scan, and a sensor-to-wheel delay with jitter.
+  complete scan, a sensor-to-wheel delay with jitter, the planners and the costmap on the
+  robot's own odometry (``OnlineOdometry``: encoder speed and gyro yaw rate, drifting), and
+  per-trial randomness: besides the LiDAR and odometry noise and the delay jitter, each
+  trial draws its encoder and gyro scale errors and a ground friction within
+  +-``friction_spread`` of the nominal, all from the trial's seed (:func:`trial_realism`).
 
 The latency model. Scans (and the state sampled with them) are captured at
 ``k / lidar_rate_hz``; the local planner decides at its own period from the latest
@@ -31,6 +35,10 @@ REALISM_PRESETS = ("ideal", "jackal")
 PLANTS = ("kinematic", "multibody")
 DEFAULT_REALISM = "ideal"
 RELEASE_TOLERANCE = 1e-9  # s: a release at t + 1e-9 counts as t (periodic times round)
+JACKAL_FRICTION_SPREAD = 0.1  # +-10 %: floors and tyres differ more than that between runs
+# Second words of the per-trial random streams' seeds, (seed, stream): one per quantity,
+# so that adding a draw of one kind never shifts another.
+SCALE_STREAM, FRICTION_STREAM = 1, 2
 
 
 class LatencyError(ValueError):
@@ -85,10 +93,16 @@ class RealismConfig:
     plant: str = "kinematic"  # "kinematic" | "multibody"
     latency: LatencyConfig | None = None  # None: the ideal loop, no sampling or delay
     multibody: JackalMultibodyConfig = field(default_factory=lambda: JACKAL_MULTIBODY)
+    odometry: bool = False  # planners see OnlineOdometry's estimate instead of the truth
+    friction_spread: float = 0.0  # relative half-width of the per-trial ground friction
 
     def __post_init__(self) -> None:
         if self.plant not in PLANTS:
             raise RealismError(f"realism plant must be one of {list(PLANTS)}, got {self.plant!r}")
+        if not 0.0 <= self.friction_spread < 1.0:
+            raise RealismError(
+                f"realism friction_spread must lie in [0, 1), got {self.friction_spread}"
+            )
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -102,6 +116,7 @@ REALISM_OVERRIDES = {
     "ground_friction": "multibody",
     "wheel_torque_limit": "multibody",
     "time_step": "multibody",
+    "friction_spread": "trial",
 }
 
 
@@ -137,7 +152,27 @@ def realism_config(name: str, overrides: dict | None = None) -> RealismConfig:
         plant="multibody",
         latency=LatencyConfig(**latency),
         multibody=multibody_config,
+        odometry=True,
+        friction_spread=float(overrides.get("friction_spread", JACKAL_FRICTION_SPREAD)),
     )
+
+
+def trial_realism(config: RealismConfig, seed: int) -> RealismConfig:
+    """``config`` with this trial's ground friction, uniform in +-``friction_spread``."""
+    if config.friction_spread == 0.0 or config.plant != "multibody":
+        return config
+    scale = np.random.default_rng([int(seed) % 2**32, FRICTION_STREAM]).uniform(
+        1.0 - config.friction_spread, 1.0 + config.friction_spread
+    )
+    multibody = dataclasses.replace(
+        config.multibody, ground_friction=config.multibody.ground_friction * float(scale)
+    )
+    return dataclasses.replace(config, multibody=multibody)
+
+
+def unit_scale_noise(seed: int) -> np.ndarray:
+    """This trial's two standard-normal odometry scale samples (encoder v, gyro omega)."""
+    return np.random.default_rng([int(seed) % 2**32, SCALE_STREAM]).standard_normal(2)
 
 
 def jitter_draw(seed: int, index: int, jitter: float) -> float:
