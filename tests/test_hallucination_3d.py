@@ -3,6 +3,7 @@
 import csv
 import dataclasses
 import json
+import math
 import re
 
 import numpy as np
@@ -17,7 +18,11 @@ from lflh_drake.datasets import (
 )
 from lflh_drake.ego_planner import EgoPlanner, ego_plan, plan_targets
 from lflh_drake.hallucination.losses import reconstruction_errors
-from lflh_drake.hallucination.model import HallucinationEncoder, plan_tangents
+from lflh_drake.hallucination.model import (
+    HallucinationEncoder,
+    ObstacleDistribution,
+    plan_tangents,
+)
 from lflh_drake.hallucination.sampling import sample_obstacle_sets
 from lflh_drake.hallucination.setups import (
     QUADROTOR_DECODER,
@@ -261,3 +266,27 @@ def test_2d_and_3d_mismatches_are_refused(
         assert re.search(message, error), error
         assert str(plans) in error
     assert not (tmp_path / "m.json").exists()
+
+
+def test_sampled_sizes_keep_the_surface_facing_the_plan():
+    # Plan along x; an obstacle centred 1 m to its side (+y) with mean semi-axes 0.5 m and
+    # wide size noise: every sample's centre moves along +y by s_y - 0.5, so its surface
+    # stays 0.5 m from the plan, while the sizes themselves vary.
+    count = 2000
+    plan_points = torch.zeros(count, 61, 3, dtype=torch.float64)
+    plan_points[:, :, 0] = torch.linspace(-2.0, 4.0, 61)  # through (1, 0, 0)
+    mean = torch.tensor([1.0, 1.0, 0.0], dtype=torch.float64).expand(count, 1, 3)
+    distribution = ObstacleDistribution(
+        center_mean=mean,
+        center_log_variance=torch.full_like(mean, -30.0),
+        size_mean=torch.full_like(mean, math.log(math.expm1(0.5))),
+        size_log_variance=torch.full_like(mean, math.log(0.3)),
+        plan_points=plan_points,
+    )
+    centers, sizes = distribution.sample(torch.Generator().manual_seed(3))
+    assert sizes[..., 1].std() > 0.1
+    np.testing.assert_allclose(centers[..., 1] - sizes[..., 1], 0.5, atol=1e-5)
+    np.testing.assert_allclose(centers[..., [0, 2]], mean[..., [0, 2]], atol=1e-5)
+    # The mean set is the Gaussians' mean, as without the shift.
+    mean_centers, _ = distribution.sample(deterministic=True)
+    np.testing.assert_array_equal(mean_centers, mean)

@@ -69,6 +69,8 @@ class HallucinationConfig:
     # Obstacles start in pairs either side of anchor points spread along the plan, this far
     # (m) from the plan: their surfaces just outside the clearance, like a corridor.
     initial_lateral_offset: float = 0.9
+    # Sampled sizes keep the surface facing the plan in place (ObstacleDistribution).
+    surface_anchored: bool = False
 
     def __post_init__(self) -> None:
         if self.dim not in PLAN_CHANNELS:
@@ -138,12 +140,19 @@ def plan_tangents(plans: torch.Tensor) -> torch.Tensor:
 
 @dataclass
 class ObstacleDistribution:
-    """Per-obstacle Gaussians, each tensor (B, K, D)."""
+    """Per-obstacle Gaussians, each tensor (B, K, D).
+
+    With ``plan_points`` (B, N, D), the plan's positions, a sampled obstacle keeps the
+    surface it turns to the plan where its mean size would have it: its centre moves
+    along d, the unit direction from the nearest plan point, by r(s) - r(s_mean), r the
+    radius along d. Size noise then changes an obstacle's far side, not how close it comes.
+    """
 
     center_mean: torch.Tensor
     center_log_variance: torch.Tensor
     size_mean: torch.Tensor  # pre-softplus
     size_log_variance: torch.Tensor
+    plan_points: torch.Tensor | None = None
 
     def sample(
         self, generator: torch.Generator | None = None, deterministic: bool = False
@@ -161,20 +170,22 @@ class ObstacleDistribution:
         sizes = functional.softplus(
             self.size_mean + torch.exp(0.5 * self.size_log_variance) * eps_size
         )
+        if self.plan_points is not None:
+            centers = centers + self._surface_shift(centers, sizes)
         return centers, sizes
 
-    def detach(self) -> ObstacleDistribution:
-        return ObstacleDistribution(
-            *(
-                t.detach()
-                for t in (
-                    self.center_mean,
-                    self.center_log_variance,
-                    self.size_mean,
-                    self.size_log_variance,
-                )
-            )
-        )
+    def _surface_shift(self, centers: torch.Tensor, sizes: torch.Tensor) -> torch.Tensor:
+        """(B, K, D) d (r(sizes) - r(mean sizes)); see the class docstring."""
+        gaps = centers[:, :, None, :] - self.plan_points[:, None, :, :]  # (B, K, N, D)
+        nearest = torch.linalg.vector_norm(gaps, dim=-1).argmin(dim=-1)
+        offset = torch.gather(gaps, 2, nearest[..., None, None].expand(-1, -1, 1, gaps.shape[-1]))
+        offset = offset[:, :, 0]
+        direction = offset / torch.sqrt((offset**2).sum(-1, keepdim=True) + 1e-6)
+
+        def radius(semi_axes: torch.Tensor) -> torch.Tensor:
+            return 1.0 / torch.linalg.vector_norm(direction / semi_axes, dim=-1, keepdim=True)
+
+        return direction * (radius(sizes) - radius(functional.softplus(self.size_mean)))
 
 
 def _conv_output_length(length: int, kernel: int) -> int:
@@ -253,4 +264,5 @@ class HallucinationEncoder(nn.Module):
             center_log_variance=raw[:, :, 1].clamp(-12.0, 4.0),
             size_mean=raw[:, :, 2],
             size_log_variance=raw[:, :, 3].clamp(-12.0, 4.0),
+            plan_points=plan_positions(plans) if self.config.surface_anchored else None,
         )
