@@ -243,3 +243,24 @@ def test_the_inflated_bytes_follow_every_change_of_the_map(config):
     assert dut.recenter((1.5, 0.3))
     check()
     assert dut.inflated_bytes() is dut.inflated_bytes()  # kept while nothing changes
+
+
+@pytest.mark.parametrize("inflation", [0.0, 0.099, 0.25])
+def test_scrolling_moves_the_inflation_as_dilating_from_scratch_would(config, inflation):
+    config = dataclasses.replace(config, inflation=inflation)
+    dut = VoxelMap(config, center=(0.0, 0.0))
+    rng = np.random.default_rng(1)
+    dut.mark_occupied(rng.uniform([-4.0, -4.0, -0.1], [4.0, 4.0, 3.0], (400, 3)))
+
+    # Steps along x, y and both, either way, and one past the window (a fresh map).
+    def check() -> None:
+        expected = voxel_map._dilate(dut._occupied, config.inflation_voxels) | dut._border
+        np.testing.assert_array_equal(dut.inflated, expected)
+        grid = np.frombuffer(dut.inflated_bytes(), dtype=bool).reshape(expected.shape)
+        np.testing.assert_array_equal(grid, expected)
+
+    for center in [(1.2, 0.0), (1.2, -1.7), (-0.3, 0.4), (2.0, 3.0), (-9.0, 0.0)]:
+        assert dut.recenter(center)
+        check()
+        dut.mark_occupied(rng.uniform([-4.0, -4.0, 0.0], [4.0, 4.0, 2.9], (50, 3)) + [*center, 0])
+        check()

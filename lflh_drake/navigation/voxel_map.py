@@ -359,13 +359,28 @@ class VoxelMap:
         )
         shift = new_origin - self._origin
         self._origin = new_origin
-        if force:
+        nx, ny = self._shape[:2]
+        if force or abs(int(shift[0])) >= nx or abs(int(shift[1])) >= ny:
             self._log_odds.fill(self._log_unknown)
             self._occupied.fill(False)
-        else:
-            self._log_odds = self._shifted(self._log_odds, shift, self._log_unknown)
-            self._occupied = self._shifted(self._occupied, shift, False)
-        self._reinflate()
+            self._reinflate()
+            return True
+        self._log_odds = self._shifted(self._log_odds, shift, self._log_unknown)
+        self._occupied = self._shifted(self._occupied, shift, False)
+        # The inflation moves with the occupancy except within its width of the new
+        # window's edges (obstacles that left the window no longer count) and of the old
+        # window's edges (what entered may lie next to kept obstacles): those slabs are
+        # re-derived (~1 ms, where dilating the whole window took ~10 ms).
+        self._inflated = self._shifted(self._inflated, shift, False) | self._border
+        self._inflated_bytes = None
+        r = self._config.inflation_voxels
+        for axis, size in enumerate((nx, ny)):
+            step = int(shift[axis])
+            edges = [0, size] + ([size - step] if step > 0 else [-step] if step < 0 else [])
+            for edge in edges:
+                low, high = np.zeros(3, dtype=np.int64), np.array(self._padded_shape)
+                low[axis], high[axis] = edge + self._pad - r, edge + self._pad + r
+                self._redilate_region(low, high, r)
         return True
 
     def _shifted(self, array: np.ndarray, shift: np.ndarray, fill: object) -> np.ndarray:
@@ -561,9 +576,16 @@ class VoxelMap:
         """Re-derive the inflated grid over the bounding box of voxels ``flat`` widened by
         r, from the occupancy widened by 2 r (clipped to the arrays)."""
         index = np.stack(np.unravel_index(flat, self._padded_shape))
+        self._redilate_region(index.min(axis=1) - r, index.max(axis=1) + r + 1, r)
+
+    def _redilate_region(self, low: np.ndarray, high: np.ndarray, r: int) -> None:
+        """Re-derive the inflated grid over the box [low, high) of padded indices (clipped
+        to the arrays) from the occupancy widened by r."""
         shape = np.array(self._padded_shape)
-        inner_low = np.maximum(index.min(axis=1) - r, 0)
-        inner_high = np.minimum(index.max(axis=1) + r + 1, shape)
+        inner_low = np.clip(low, 0, shape)
+        inner_high = np.clip(high, 0, shape)
+        if np.any(inner_high <= inner_low):
+            return
         outer_low = np.maximum(inner_low - r, 0)
         outer_high = np.minimum(inner_high + r, shape)
         outer = tuple(slice(a, b) for a, b in zip(outer_low, outer_high, strict=True))
