@@ -105,6 +105,7 @@ def test_table_iii_by_hand(folders):
     assert rows[2][2] == f"{1600.0 / 3.0:.2f} ± {np.std([600.0, 600.0, 400.0]):.2f}"
     assert rows[3][1:] == ["0.45", "0.50"]
     assert rows[4][1] == f"40.000 ± {np.std([30.0, 40.0, 50.0]):.3f}"
+    assert rows[5][1:] == ["2 / 4", "2 / 3"]  # the goal the cap cut is not counted
     text = compare.format_table_iii([ego, lflh])
     assert "planning 20.0 x cheaper per step than Ego-Planner" in text
     assert f"survival time {800.0 / 3.0 / 150.0:.2f} x Ego-Planner's" in text

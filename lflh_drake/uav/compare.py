@@ -125,8 +125,8 @@ def _cell(stats: dict, digits: int = 2) -> str:
 
 def table_iii_rows(sets: Sequence[UavResultSet]) -> list[list[str]]:
     """Table III as rows of text cells: a header (metric, then each label), survival time
-    (s), survival distance (m), SPL, planning time per step (ms), trials (collision /
-    cap / error)."""
+    (s), survival distance (m), SPL, planning time per step (ms), goals reached of those
+    counted, trials (collision / cap / error)."""
     header = ["metric", *(s.label for s in sets)]
 
     def spl(summary: dict) -> str:
@@ -145,6 +145,11 @@ def table_iii_rows(sets: Sequence[UavResultSet]) -> list[list[str]]:
         [
             "Planning time per step (ms CPU)",
             *(_cell(s.summary.get("planning_ms_per_step") or {}, 3) for s in sets),
+        ],
+        # Surviving by hovering is not navigating: the goals say which planner flew.
+        [
+            "Goals reached / counted",
+            *(f"{s.summary['goals_reached']} / {s.summary['goals_counted']}" for s in sets),
         ],
         ["Trials (collision / cap / error)", *(ends(s.summary) for s in sets)],
     ]
@@ -243,10 +248,19 @@ def plot_survival(sets: Sequence[UavResultSet]):  # noqa: ANN201 - a matplotlib 
     )
     figure = Figure(figsize=(6.4, 4.0))
     axes = figure.add_subplot()
-    for result_set in sets:
+    # Curves that coincide (every trial reached the cap) stay apart by their line styles.
+    styles = ("-", "--", ":", "-.")
+    for index, result_set in enumerate(sets):
         times, fractions = survival_curve(result_set.rows, end_time)
         flown = sum(not row.get("error") for row in result_set.rows)
-        axes.step(times, fractions, where="post", label=f"{result_set.label} ({flown} trials)")
+        axes.step(
+            times,
+            fractions,
+            where="post",
+            linestyle=styles[index % len(styles)],
+            linewidth=2.0,
+            label=f"{result_set.label} ({flown} trials)",
+        )
     axes.set_xlabel("simulated time (s)")
     axes.set_ylabel("fraction of trials still flying")
     axes.set_xlim(0.0, end_time)
