@@ -13,14 +13,17 @@ The diagram::
 
 That is the ``ideal`` loop. Under ``jackal`` realism (:mod:`lflh_drake.realism`) the plant
 is the multibody Jackal (:class:`~lflh_drake.systems.jackal_multibody.JackalMultibody`,
-same ports), a :class:`~lflh_drake.systems.sensor_sampler.SensorSampler` holds the scan
-and state captured at the LiDAR's rate for both planners, and an
+same ports), a :class:`~lflh_drake.systems.sensor_sampler.SensorSampler` holds the state
+and the LiDAR pose captured at the LiDAR's rate for both planners (the scan is cast from
+the captured pose), and an
 :class:`~lflh_drake.systems.actuation_delay.ActuationDelay` hands the command to the plant
 ``delay +- jitter`` after the capture it was computed from::
 
-    plant --pose--> Lidar2D --scan--> SensorSampler(50 Hz) --scan, state--> planners
-      ^   \\--state------------------------/      \\--capture_time--\\          |
-      \\---------------------------- ActuationDelay <----- command ---+---------/
+    plant --state--> OnlineOdometry --estimate--\\
+      ^    \\--pose (true)----------------------> SensorSampler(50 Hz) --state----> planners
+      |                  Lidar2D <--captured pose--/     \\--capture_time--\\   scan ^   |
+      |                      \\--scan--------------------------------------+------/   |
+      \\------------------------------------------ ActuationDelay <---- command -------/
 
 The planners' state is the robot's own odometry
 (:class:`~lflh_drake.systems.online_odometry.OnlineOdometry`, fed by the true state and
@@ -292,7 +295,6 @@ def build_closed_loop(
     builder.AddNamedSystem("global_planner", global_planner)
     builder.AddNamedSystem("local_planner", local_planner)
 
-    builder.Connect(plant.GetOutputPort("pose"), lidar.GetInputPort("pose"))
     noise = None
     if lidar_noise_std > 0.0:
         noise = builder.AddNamedSystem(
@@ -302,7 +304,7 @@ def build_closed_loop(
             ),
         )
         builder.Connect(noise.get_output_port(0), lidar.GetInputPort("noise"))
-    scan, state = lidar.GetOutputPort("scan"), plant.GetOutputPort("state")
+    state = plant.GetOutputPort("state")
     odometry = None
     if realism.odometry:
         odometry = builder.AddNamedSystem("odometry", OnlineOdometry(robot.odometry))
@@ -313,13 +315,16 @@ def build_closed_loop(
         builder.Connect(state, odometry.GetInputPort("state"))
         state = odometry.GetOutputPort("state")
     sampler = None
-    if latency is not None:
-        sampler = builder.AddNamedSystem(
-            "sensor_sampler", SensorSampler(lidar_config.num_beams, latency.scan_period)
-        )
-        builder.Connect(scan, sampler.GetInputPort("scan"))
+    if latency is None:
+        builder.Connect(plant.GetOutputPort("pose"), lidar.GetInputPort("pose"))
+    else:
+        sampler = builder.AddNamedSystem("sensor_sampler", SensorSampler(latency.scan_period))
         builder.Connect(state, sampler.GetInputPort("state"))
-        scan, state = sampler.GetOutputPort("scan"), sampler.GetOutputPort("state")
+        builder.Connect(plant.GetOutputPort("pose"), sampler.GetInputPort("pose"))
+        # each capture's scan, cast from the true pose of its instant
+        builder.Connect(sampler.GetOutputPort("pose"), lidar.GetInputPort("pose"))
+        state = sampler.GetOutputPort("state")
+    scan = lidar.GetOutputPort("scan")
     for planner in (global_planner, local_planner):
         builder.Connect(scan, planner.GetInputPort("scan"))
         builder.Connect(state, planner.GetInputPort("state"))

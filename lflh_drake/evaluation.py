@@ -19,7 +19,8 @@ under the ``challenge`` or ``paper`` protocol (see
 
 ``--realism`` picks the simulated robot (:mod:`lflh_drake.realism`): ``ideal`` (the
 kinematic plant, zero latency; the default) or ``jackal`` (the multibody Jackal, the
-LiDAR at 50 Hz, a 0.1 +- 0.01 s sensor-to-wheel delay); ``--latency``,
+LiDAR at 50 Hz, a 0.1 +- 0.01 s sensor-to-wheel delay, planners on the robot's drifting
+odometry, per-trial friction and odometry scale errors); ``--latency``,
 ``--latency-jitter`` and ``--friction`` adjust ``jackal``. It is recorded in
 ``settings.json`` and is part of the resume identity (a folder written before the flag
 existed counts as ``ideal``).
@@ -686,7 +687,8 @@ def add_realism_arguments(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_REALISM,
         choices=list(REALISM_PRESETS),
         help="the simulated robot: ideal (kinematic plant, zero latency; default) or jackal "
-        "(multibody Jackal, LiDAR at 50 Hz, 0.1 +- 0.01 s sensor-to-wheel delay)",
+        "(multibody Jackal, LiDAR at 50 Hz, 0.1 +- 0.01 s sensor-to-wheel delay, planners on "
+        "the robot's own odometry, per-trial friction and odometry scale errors)",
     )
     parser.add_argument(
         "--latency", type=float, default=None, metavar="S", help="jackal: sensor-to-wheel delay"

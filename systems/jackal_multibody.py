@@ -128,7 +128,7 @@ class JackalDiffDriveController(LeafSystem):
             self._calc_wheel_desired_state,
             prerequisites_of_calc={self.xd_ticket()},
         )
-        self.DeclareVectorOutputPort(
+        self._state_output = self.DeclareVectorOutputPort(
             "state",
             STATE_SIZE,
             self._calc_state,
@@ -159,15 +159,13 @@ class JackalDiffDriveController(LeafSystem):
         rates = [left if side > 0.0 else right for _, _, side in WHEELS]
         output.SetFromVector(np.concatenate([np.zeros(len(WHEELS)), rates]))
 
-    def _planar_state(self, context: Context) -> np.ndarray:
-        x = self._plant_state_port.Eval(context)
-        return planar_state(x[:FLOATING_POSITIONS], x[self._num_positions :])
-
     def _calc_state(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._planar_state(context))
+        x = self._plant_state_port.Eval(context)
+        output.SetFromVector(planar_state(x[:FLOATING_POSITIONS], x[self._num_positions :]))
 
     def _calc_pose(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._planar_state(context)[:3])
+        # from the state output's cache: one reduction per plant step for both ports
+        output.SetFromVector(self._state_output.Eval(context)[:3])
 
     def set_ramp(self, context: Context, velocity: ArrayLike) -> None:
         """Set the ramped (v, omega) in this system's context (e.g. a start in motion)."""

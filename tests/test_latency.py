@@ -41,14 +41,14 @@ SCAN_PERIOD = 0.02  # s, 50 Hz
 
 
 class TimeSignal(LeafSystem):
-    """Outputs (t, t, t) as a scan and (t, 0) as a state."""
+    """Outputs (t, t, t) as a pose and (t, 0) as a state."""
 
     def __init__(self) -> None:
         super().__init__()
-        self.DeclareVectorOutputPort("scan", 3, self._scan)
+        self.DeclareVectorOutputPort("pose", 3, self._pose)
         self.DeclareVectorOutputPort("state", 2, self._state)
 
-    def _scan(self, context, output: BasicVector) -> None:
+    def _pose(self, context, output: BasicVector) -> None:
         output.SetFromVector(np.full(3, context.get_time()))
 
     def _state(self, context, output: BasicVector) -> None:
@@ -60,10 +60,10 @@ def delay_loop(latency: LatencyConfig, seed: int = 0):
     command v is the capture time it decided from) -> the delay."""
     builder = DiagramBuilder()
     signal = builder.AddSystem(TimeSignal())
-    sampler = builder.AddSystem(SensorSampler(3, latency.scan_period, state_size=2))
+    sampler = builder.AddSystem(SensorSampler(latency.scan_period, state_size=2))
     planner = builder.AddSystem(ZeroOrderHold(CONTROL_PERIOD, 2))
     delay = builder.AddSystem(ActuationDelay(latency, CONTROL_PERIOD))
-    builder.Connect(signal.GetOutputPort("scan"), sampler.GetInputPort("scan"))
+    builder.Connect(signal.GetOutputPort("pose"), sampler.GetInputPort("pose"))
     builder.Connect(signal.GetOutputPort("state"), sampler.GetInputPort("state"))
     builder.Connect(sampler.GetOutputPort("state"), planner.get_input_port())
     builder.Connect(planner.get_output_port(), delay.GetInputPort("command"))  # v = capture
@@ -96,7 +96,7 @@ def test_sampler_holds_the_latest_capture_and_its_time():
     simulator.AdvanceTo(0.05)
     sampler_context = sampler.GetMyContextFromRoot(context)
     assert sampler.GetOutputPort("capture_time").Eval(sampler_context)[0] == pytest.approx(0.04)
-    np.testing.assert_allclose(sampler.GetOutputPort("scan").Eval(sampler_context), 0.04)
+    np.testing.assert_allclose(sampler.GetOutputPort("pose").Eval(sampler_context), 0.04)
     assert sampler.GetOutputPort("state").Eval(sampler_context)[0] == pytest.approx(0.04)
 
 
