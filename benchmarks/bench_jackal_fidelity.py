@@ -4,7 +4,8 @@ Prints, for both plants (``JackalPlant``: unicycle with rate limits; ``JackalMul
 four wheels on the ground), the step responses the issue names: 0 -> 1.9 m/s, braking
 from 2 m/s, turning in place; then the wall time per simulated second of each plant
 alone and of closed-loop runs under ``--realism ideal`` and ``jackal`` in the same
-process. Writes the responses as a PNG (``--figure``).
+process, and whether a run's outcome moves with the integrator's maximum step under each
+realism. Writes the responses as a PNG (``--figure``).
 
     python benchmarks/bench_jackal_fidelity.py [--figure jackal_fidelity.png] [--worlds 2]
 """
@@ -161,16 +162,35 @@ def closed_loop_cost(worlds: int, planners: list[str]) -> None:
         )
 
 
+def step_dependence(world: int) -> None:
+    print(f"\nIntegrator-step dependence, LfLH on tuning world {world} (max step 0.02 vs 0.005 s):")
+    world_set = load_world_set("tuning")
+    for realism in ("ideal", "jackal"):
+        results = [
+            run_episode(
+                EpisodeSettings(world_index=world, planner="lflh", realism=realism, max_step=step),
+                world_set,
+            )
+            for step in (0.02, 0.005)
+        ]
+        print(f"  {realism:7s} " + "   ".join(f"{r.reason} {r.time_s:6.2f} s" for r in results))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--figure", default="jackal_fidelity.png", help="PNG path ('' for none)")
     parser.add_argument("--worlds", type=int, default=2, help="tuning worlds per planner")
     parser.add_argument("--planners", default="lflh,dwa")
+    parser.add_argument(
+        "--step-world", type=int, default=1, help="tuning world of the step check (-1: none)"
+    )
     args = parser.parse_args()
     responses(args.figure or None)
     plant_cost()
     if args.worlds > 0:
         closed_loop_cost(args.worlds, args.planners.split(","))
+    if args.step_world >= 0:
+        step_dependence(args.step_world)
 
 
 if __name__ == "__main__":

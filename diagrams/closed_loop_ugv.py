@@ -76,6 +76,7 @@ from pydrake.systems.primitives import LogVectorOutput, RandomSource, VectorLogS
 
 from lflh_drake.geometry import Obstacles2D
 from lflh_drake.io import replay_meshcat
+from lflh_drake.jackal_multibody import PhysicsError
 from lflh_drake.metrics import barn_score, path_length
 from lflh_drake.navigation_monitors import EpisodeMonitor, EpisodeOutcome
 from lflh_drake.planner.safety import (
@@ -112,10 +113,6 @@ STATE_LOG_PERIOD = 0.02  # s (50 Hz)
 REPLAY_PUBLISH_PERIOD = 0.04  # s
 
 LocalPlannerFactory = Callable[[], System]
-
-
-class PhysicsError(RuntimeError):
-    """The simulated physics failed (a diverged or non-finite plant state)."""
 
 
 GlobalPlannerFactory = Callable[[np.ndarray], System]

@@ -17,6 +17,10 @@ FLOATING_POSITIONS = 7  # quaternion (w, x, y, z), then p_WC (x, y, z)
 FLOATING_VELOCITIES = 6  # w_WC, then v_WC, both expressed in W
 
 
+class PhysicsError(RuntimeError):
+    """The simulated physics failed: a diverged or non-finite plant state."""
+
+
 def wheel_speeds(command: ArrayLike, wheel_radius: float, wheel_separation: float) -> np.ndarray:
     """Left and right wheel rates (rad/s) for (v, omega), as ``diff_drive_controller``.
 

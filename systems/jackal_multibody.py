@@ -58,6 +58,7 @@ from pydrake.systems.framework import (
 from lflh_drake.dynamics import COMMAND_SIZE, STATE_SIZE
 from lflh_drake.jackal_multibody import (
     FLOATING_POSITIONS,
+    PhysicsError,
     limit_speeds,
     planar_state,
     wheel_speeds,
@@ -389,8 +390,16 @@ class JackalMultibody(Diagram):
         )
 
     def pose_in(self, root_context: Context) -> np.ndarray:
-        """X_WC (x, y, yaw) from a root context (an EpisodeMonitor's ``pose``)."""
-        return self.GetOutputPort("pose").Eval(self.GetMyContextFromRoot(root_context))
+        """X_WC (x, y, yaw) from a root context (an EpisodeMonitor's ``pose``).
+
+        Raises PhysicsError where the plant's state is no longer finite, so that a
+        diverged run stops at once (before SceneGraph sees NaN poses)."""
+        pose = self.GetOutputPort("pose").Eval(self.GetMyContextFromRoot(root_context))
+        if not np.all(np.isfinite(pose)):
+            raise PhysicsError(
+                f"the multibody Jackal's state is not finite at t = {root_context.get_time()} s"
+            )
+        return pose
 
     def contact_in(self, root_context: Context, clearance: float) -> bool:
         """:meth:`touches_obstacle` from a root context (an EpisodeMonitor's ``contact``).

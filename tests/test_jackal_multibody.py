@@ -10,6 +10,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from lflh_drake.jackal_multibody import (
+    PhysicsError,
     limit_speeds,
     planar_state,
     wheel_speeds,
@@ -137,3 +138,15 @@ def test_bad_config_is_a_clear_error():
         JackalMultibodyConfig(ground_friction=0.0)
     with pytest.raises(ValueError, match="time_step"):
         JackalMultibodyConfig(time_step=-1.0)
+
+
+def test_a_non_finite_state_is_a_physics_error():
+    dut = JackalMultibody()
+    context = dut.CreateDefaultContext()
+    dut.set_initial_state(context, np.zeros(5))
+    np.testing.assert_allclose(dut.pose_in(context), np.zeros(3), atol=1e-12)
+    plant_context = dut.GetMutableSubsystemContext(dut.plant, context)
+    # behind SetPositions's finiteness check, as a diverged step would leave it
+    plant_context.get_mutable_discrete_state_vector().SetAtIndex(4, np.nan)  # chassis x
+    with pytest.raises(PhysicsError, match="not finite"):
+        dut.pose_in(context)

@@ -252,7 +252,8 @@ def test_a_physics_failure_is_an_error_row(tmp_path):
     summary = _evaluate(tmp_path, realism="jackal", planner_factory=make_nan_planner)
     assert summary["runs"] == 1 and summary["errors"] == 1
     (row,) = read_results(tmp_path / "results.csv")
-    assert row["error"].startswith(("PhysicsError", "RuntimeError"))
+    # Drake's own check of the servo input catches this one before the state diverges
+    assert row["error"].startswith(("RuntimeError", "PhysicsError")) and "NaN" in row["error"]
 
 
 def test_cli_realism_flags_reach_the_settings(tmp_path):
