@@ -117,6 +117,7 @@ REALISM_OVERRIDES = {
     "wheel_torque_limit": "multibody",
     "time_step": "multibody",
     "friction_spread": "trial",
+    "odometry": "trial",  # 0: the planners see the true state (for ablations)
 }
 
 
@@ -152,7 +153,7 @@ def realism_config(name: str, overrides: dict | None = None) -> RealismConfig:
         plant="multibody",
         latency=LatencyConfig(**latency),
         multibody=multibody_config,
-        odometry=True,
+        odometry=bool(overrides.get("odometry", 1.0)),
         friction_spread=float(overrides.get("friction_spread", JACKAL_FRICTION_SPREAD)),
     )
 

@@ -152,6 +152,7 @@ def test_impossible_latencies_and_unknown_presets_are_clear_errors():
     assert jackal.plant == "multibody" and jackal.latency.delay == 0.2
     assert jackal.multibody.ground_friction == 0.8
     assert realism_config("ideal").latency is None
+    assert jackal.odometry and not realism_config("jackal", {"odometry": 0}).odometry
 
 
 @pytest.fixture(scope="module")
