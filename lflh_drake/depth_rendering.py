@@ -128,34 +128,53 @@ def _nearest_hits(
     if len(near) and sphere_clearance(p_WC[None], _subset(obstacles, near)).min() < 0.0:
         return np.zeros(size, dtype=np.float32)
 
+    # Planes, row ranges and column spans of every kind at once (they differ only in
+    # their planes), then each kind's pixels with its own kernel.
+    kinds, all_normals, all_bounds = [], [], []
     kind_start = 0
     for table, planes, coefficients, kernel in _kinds(obstacles):
         lo, hi = np.searchsorted(visible, [kind_start, kind_start + len(table)])
         rows_of_kind = table[visible[lo:hi] - kind_start]
-        bounds_of_kind = bounds[visible[lo:hi]]
         kind_start += len(table)
         if len(rows_of_kind) == 0:
             continue
-        normals = planes(rows_of_kind, p_WC)
-        if obstacles.ground_z is not None:
-            normals = np.concatenate(
-                [normals, _ground_occlusion(bounds_of_kind, R_WC, p_WC, height)], axis=1
+        kinds.append((rows_of_kind, coefficients, kernel))
+        all_normals.append(planes(rows_of_kind, p_WC))
+        all_bounds.append(bounds[visible[lo:hi]])
+    if not kinds:
+        return depth
+    normals = np.concatenate(all_normals)
+    bounds_visible = np.concatenate(all_bounds)
+    if obstacles.ground_z is not None:
+        normals = np.concatenate(
+            [normals, _ground_occlusion(bounds_visible, R_WC, p_WC, height)], axis=1
+        )
+    first_row, last_row = _row_ranges(bounds_visible, R_WC, p_WC, camera)
+    obstacle, row, first, lengths = _column_spans(normals, first_row, last_row, R_WC, u, v, camera)
+    # Spans come ordered by obstacle, so each kind's are one run of them.
+    ends = np.cumsum([len(rows_of_kind) for rows_of_kind, _, _ in kinds])
+    cuts = np.searchsorted(obstacle, ends)
+    start_obstacle, start_span = 0, 0
+    for (rows_of_kind, coefficients, kernel), end_obstacle, cut in zip(
+        kinds, ends, cuts, strict=True
+    ):
+        spans = slice(start_span, cut)
+        if cut > start_span:
+            _reduce_spans(
+                depth,
+                row[spans] * camera.width + first[spans],
+                u[first[spans]],
+                lengths[spans],
+                np.float32(1.0 / camera.fx),
+                coefficients(
+                    rows_of_kind[obstacle[spans] - start_obstacle],
+                    rows[row[spans]],
+                    R_WC[:, 0],
+                    p_WC,
+                ),
+                kernel,
             )
-        first_row, last_row = _row_ranges(bounds_of_kind, R_WC, p_WC, camera)
-        obstacle, row, first, lengths = _column_spans(
-            normals, first_row, last_row, R_WC, u, v, camera
-        )
-        if len(row) == 0:
-            continue
-        _reduce_spans(
-            depth,
-            row * camera.width + first,
-            u[first],
-            lengths,
-            np.float32(1.0 / camera.fx),
-            coefficients(rows_of_kind[obstacle], rows[row], R_WC[:, 0], p_WC),
-            kernel,
-        )
+        start_obstacle, start_span = end_obstacle, cut
     return depth
 
 
@@ -209,6 +228,14 @@ def _max_ray_length(camera: DepthCameraConfig) -> float:
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Dot products along the last axis (of length 3), broadcasting."""
     return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products along the last axis (of length 3), broadcasting (np.cross's axis
+    handling costs ~20 us a call here)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def _unit(x: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -284,10 +311,10 @@ def _capsule_frame(capsules: np.ndarray, p: np.ndarray) -> tuple:
     pa = p - start
     along = _dot(pa, e0)
     helper = np.where(np.abs(e0[..., 2:3]) < 0.9, [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
-    fallback = np.cross(e0, helper)
+    fallback = _cross(e0, helper)
     fallback /= np.sqrt(_dot(fallback, fallback))[..., None]
     e1, across = _unit(pa - along[..., None] * e0, fallback)
-    return e0, e1, np.cross(e0, e1), along, across, length
+    return e0, e1, _cross(e0, e1), along, across, length
 
 
 def _capsule_coefficients(
@@ -328,9 +355,9 @@ def _ellipsoid_frame(ellipsoids: np.ndarray, p: np.ndarray) -> tuple:
     inverse = 1.0 / ellipsoids[..., 3:6]
     e0, distance = _unit((p - ellipsoids[..., 0:3]) * inverse, np.array([0.0, 0.0, 1.0]))
     helper = np.where(np.abs(e0[..., 2:3]) < 0.9, [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
-    e1 = np.cross(e0, helper)
+    e1 = _cross(e0, helper)
     e1 /= np.sqrt(_dot(e1, e1))[..., None]
-    return e0, e1, np.cross(e0, e1), distance
+    return e0, e1, _cross(e0, e1), distance
 
 
 def _ellipsoid_coefficients(
@@ -536,22 +563,18 @@ def _column_spans(
     count = np.maximum(last_row - first_row, 0)
     obstacle = np.repeat(np.arange(len(count)), count)
     row = np.repeat(first_row - (np.cumsum(count) - count), count) + np.arange(count.sum())
-    m = np.moveaxis(normals_W @ R_WC, 1, 0)  # each plane's normal in C, (n, K, 3)
+    # Each plane's normal in C per span row, (3, n, rows): one gather for all planes.
+    m = (normals_W @ R_WC).transpose(2, 1, 0)[:, :, obstacle]
     # The plane bounds u from below where m_x > 0, from above where m_x < 0; NaN marks
     # the other side, which fmax / fmin skip.
     with np.errstate(divide="ignore", invalid="ignore"):
-        inverse = 1.0 / m[..., 0]
-    below = np.where(m[..., 0] > 0.0, inverse, np.nan)
-    above = np.where(m[..., 0] < 0.0, inverse, np.nan)
-    low = np.full(len(row), u[0] - _SPAN_MARGIN)
-    high = np.full(len(row), u[-1] + _SPAN_MARGIN)
-    blocked = np.zeros(len(row), dtype=bool)
-    v_row = v[row]
-    for plane in range(m.shape[0]):
-        rest = m[plane, obstacle, 1] * v_row + m[plane, obstacle, 2]  # m . d = m_x u + rest
-        low = np.fmax(low, -rest * below[plane, obstacle] - _SPAN_MARGIN)
-        high = np.fmin(high, -rest * above[plane, obstacle] + _SPAN_MARGIN)
-        blocked |= (m[plane, obstacle, 0] == 0.0) & (rest < 0.0)
+        inverse = 1.0 / m[0]
+    below = np.where(m[0] > 0.0, inverse, np.nan)
+    above = np.where(m[0] < 0.0, inverse, np.nan)
+    rest = m[1] * v[row] + m[2]  # m . d = m_x u + rest, (n, rows)
+    low = np.fmax(np.fmax.reduce(-rest * below, axis=0), u[0]) - _SPAN_MARGIN
+    high = np.fmin(np.fmin.reduce(-rest * above, axis=0), u[-1]) + _SPAN_MARGIN
+    blocked = np.any((m[0] == 0.0) & (rest < 0.0), axis=0)
     high[blocked] = -np.inf
     first = np.clip(np.ceil(low * camera.fx + camera.cx - 0.5), 0, camera.width)
     last = np.clip(np.floor(high * camera.fx + camera.cx - 0.5) + 1.0, 0, camera.width)
