@@ -10,7 +10,8 @@ machine. Rows:
   (g_psi sampling, spawned pool, writing included), and that rate extrapolated to the
   whole plans file;
 - f_theta: one batch-1 query (what deployment pays per step, one torch thread) and one
-  training step of a 128-sample batch.
+  training step of a 128-sample batch on one thread and on all (training uses one: on a
+  busy shared machine two threads were several times slower).
 
 Usage: ``python benchmarks/bench_uav_synthesis.py --hallucinator H [--plans P]
 [--count 300] [--workers 2]``. Without ``--hallucinator`` an untrained 3D g_psi is used,
@@ -145,7 +146,10 @@ def main() -> None:
 
     step()
     print(f"f_theta query, batch 1, one thread: {1e3 * query:.2f} ms")
-    print(f"f_theta training step, batch 128, {threads} threads: {1e3 * _best(step, 5):.0f} ms")
+    for count in sorted({1, threads}):
+        torch.set_num_threads(count)
+        print(f"f_theta training step, batch 128, {count} thread(s): {1e3 * _best(step, 5):.0f} ms")
+    torch.set_num_threads(threads)
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ from lflh_drake.models.cards import (
     write_model_card,
 )
 from lflh_drake.planner.depth_planner import DepthPlanner, DepthPlannerConfig, save_depth_planner
+from lflh_drake.runs import torch_single_thread
 
 TRAINING_SET_KEYS = (
     "depth",
@@ -258,7 +259,23 @@ def train_depth_planner(
 ) -> Path:
     """Behaviour cloning on ``data_dir/training_set.npz``; writes ``out_path``, its log
     ``.csv``, checkpoint ``.ckpt`` and card ``.json``; returns ``out_path``. The planner's
-    input configuration is the training set's."""
+    input configuration is the training set's.
+
+    Runs on one torch thread: on the shared 2-core machine a training step of 128 samples
+    took 0.15 s on one thread and 0.4-1.4 s on two (bench_uav_synthesis.py).
+    """
+    with torch_single_thread():
+        return _train_depth_planner(data_dir, out_path, training, resume, progress, command)
+
+
+def _train_depth_planner(
+    data_dir: str | os.PathLike,
+    out_path: str | os.PathLike,
+    training: DepthPlannerTrainingConfig | None,
+    resume: bool,
+    progress: bool,
+    command: str | None,
+) -> Path:
     started = time.perf_counter()
     training = training or DepthPlannerTrainingConfig()
     set_path = Path(data_dir) / "training_set.npz"
