@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from lflh_drake import bspline
+from lflh_drake.models import MODELS_DIR_ENV, resolve_model, ship_model
 from lflh_drake.planner.depth_planner import (
     DepthImageSizeError,
     DepthPlanner,
@@ -157,7 +158,7 @@ def _rows(path):
         return list(csv.DictReader(handle))
 
 
-def test_tiny_training_lowers_held_out_loss_and_resume_continues_exactly(tmp_path):
+def test_tiny_training_lowers_held_out_loss_and_resume_continues_exactly(tmp_path, monkeypatch):
     _write_training_set(tmp_path)
     training = DepthPlannerTrainingConfig(
         epochs=4, batch_size=8, learning_rate=3e-3, held_out_fraction=0.25
@@ -179,6 +180,12 @@ def test_tiny_training_lowers_held_out_loss_and_resume_continues_exactly(tmp_pat
     assert card["kind"] == "planner" and card["epochs"] == 4
     assert card["loss_curve"]["held_out"]["last"]["loss"] == pytest.approx(final)
     load_depth_planner(out, expected=SMALL)
+    # The command's card lets lflh models ship take it as a planner.
+    monkeypatch.setenv(MODELS_DIR_ENV, str(tmp_path / "models"))
+    (tmp_path / "models").mkdir()
+    weights, _ = ship_model("planner", out, "quadrotor-test")
+    assert resolve_model("quadrotor-test", "planner") == weights
+    load_depth_planner(weights, expected=SMALL)
 
     # Two epochs, then a resume to four: the same log as one run of four.
     short = DepthPlannerTrainingConfig(**{**training.__dict__, "epochs": 2})

@@ -60,9 +60,14 @@ def model_provenance(name: str, kind: str) -> dict:
 def _check_loads(path: Path, kind: str) -> None:
     """Raise the loader's own error unless ``path`` is a model of ``kind``."""
     if kind == "planner":
+        from lflh_drake.planner.depth_planner import is_depth_planner_file, load_depth_planner
         from lflh_drake.planner.model import load_planner
 
-        load_planner(path)
+        # The quadrotor's depth planner or the Jackal's LiDAR planner.
+        if is_depth_planner_file(path):
+            load_depth_planner(path)
+        else:
+            load_planner(path)
     else:
         from lflh_drake.hallucination.training import load_hallucinator
 

@@ -278,6 +278,16 @@ def save_depth_planner(path: str | os.PathLike, planner: DepthPlanner, provenanc
     )
 
 
+def is_depth_planner_file(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a torch file in the depth planner's format (nothing else is
+    checked: :func:`load_depth_planner` does that)."""
+    try:
+        payload = torch.load(path, weights_only=False, map_location="cpu")
+    except Exception:  # noqa: BLE001 - torch raises many types for a foreign file
+        return False
+    return isinstance(payload, dict) and payload.get("format") == DEPTH_PLANNER_FORMAT
+
+
 def load_depth_planner(
     path: str | os.PathLike, expected: DepthPlannerConfig | None = None
 ) -> tuple[DepthPlanner, dict]:
