@@ -10,13 +10,19 @@ from lflh_drake.models.cards import card_path
 
 
 def _synthesize(args: argparse.Namespace) -> int:
+    from lflh_drake.planner.depth_planner import QUADROTOR_LOCAL_GOAL_DISTANCE, DepthPlannerConfig
     from lflh_drake.uav.synthesis import UavSynthesisConfig, synthesize_depth_training_set
+
+    goal_distance = args.local_goal_distance or QUADROTOR_LOCAL_GOAL_DISTANCE
 
     out = synthesize_depth_training_set(
         args.plans,
         resolve_model(args.hallucinator, "hallucinator"),
         args.out,
-        UavSynthesisConfig(sets_per_plan=args.sets_per_plan),
+        UavSynthesisConfig(
+            sets_per_plan=args.sets_per_plan,
+            planner=DepthPlannerConfig(local_goal_distance=goal_distance),
+        ),
         workers=args.workers,
         seed=args.seed,
         progress=not args.quiet,
@@ -38,6 +44,12 @@ def add_synthesize_parser(uav_verbs: argparse._SubParsersAction) -> argparse.Arg
     )
     synthesize.add_argument("--out", required=True, help="output folder")
     synthesize.add_argument("--sets-per-plan", type=int, default=8)
+    synthesize.add_argument(
+        "--local-goal-distance",
+        type=float,
+        default=None,
+        help="m along each plan (default 5: a plan's reach at full speed, so its end)",
+    )
     synthesize.add_argument("--workers", type=int, default=2)
     synthesize.add_argument("--seed", type=int, default=0)
     synthesize.add_argument("--max-plans", type=int, default=None, help="only the first plans")
