@@ -93,12 +93,21 @@ def training_distances(path: Path, samples: int, seed: int) -> tuple[dict, dict]
     rng = np.random.default_rng(seed)
     chosen = np.sort(rng.choice(len(scans), min(samples, len(scans)), replace=False))
     footprint = JACKAL.footprint
+    half_diagonal = 0.5 * float(np.hypot(*footprint))
     plan_gap, start_gap, centre_gap = [], [], []
     for row in chosen:
         valid = ~np.isnan(centers_all[row, :, 0])
         centers = centers_all[row, valid].astype(float)
         semi_axes = axes_all[row, valid].astype(float)
         poses = plans[plan_index[row], :PLAN_WINDOW, :3]
+        # Only ellipses that can be nearest over the plan or at its start are measured:
+        # |p_C - p_B| less the major semi-axis and the box's half-diagonal bounds a gap
+        # from below, less the minor semi-axis from above (and the centre distance too).
+        reach = np.linalg.norm(poses[:, None, :2] - centers[None], axis=-1)  # (P, K)
+        lower = reach - semi_axes.max(axis=1) - half_diagonal
+        upper = reach - semi_axes.min(axis=1)
+        candidates = (lower.min(axis=0) <= upper.min()) | (lower[0] <= upper[0].min())
+        centers, semi_axes = centers[candidates], semi_axes[candidates]
         outline = ellipse_outlines(centers, semi_axes)
         gaps = box_gaps(poses, outline, footprint).min(axis=1)
         # An ellipse that swallows the box has no outline point inside it.
