@@ -11,9 +11,11 @@ time on one core, i.e. at most 200 ms of compute per simulated second.
 Times are CPU times of the simulating thread (``time.thread_time``: another process's
 load on the shared machine does not count), measured by wrapping each component's
 callback; "plant, integrator, Drake" is the rest of the simulation's CPU time. The set-up
-(forest, flight plane, first CasADi builds) and the l_i afterwards are not the loop's and
-are printed apart. Pin the process to one core for the wall-clock column
-(``taskset -c 0``); numpy and CasADi are set to one thread here.
+(forest, flight plane, the pair solver's CasADi Functions for 9 to 32 control points,
+built ahead here: once per process, ~1 s) and the l_i afterwards are not the loop's and
+are printed apart; larger plans (A*-guided tries) still build theirs in the loop. Pin
+the process to one core for the wall-clock column (``taskset -c 0``); numpy and CasADi
+are set to one thread here.
 
 Run: ``python benchmarks/bench_uav_closed_loop.py [--seconds 60] [--seed 100]``.
 """
@@ -32,6 +34,8 @@ from collections import defaultdict  # noqa: E402
 
 from lflh_drake.diagrams import closed_loop_uav  # noqa: E402
 from lflh_drake.diagrams.closed_loop_uav import TrialSettings, run_trial  # noqa: E402
+from lflh_drake.diagrams.uav_collection import ego_planner_config  # noqa: E402
+from lflh_drake.navigation.ego_local_planner import EgoLocalPlanner  # noqa: E402
 from lflh_drake.systems.depth_camera import DepthCamera  # noqa: E402
 from lflh_drake.systems.ego_planner_system import EgoPlannerSystem  # noqa: E402
 from lflh_drake.systems.se3_controller import Se3Controller  # noqa: E402
@@ -72,6 +76,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=100, help="forest and goals seed")
     args = parser.parse_args()
     _instrument()
+    build_started = time.thread_time()
+    EgoLocalPlanner(ego_planner_config()).solver.prepare(range(9, 33))
+    build_time = time.thread_time() - build_started
     captured = {}
 
     class TimedSimulator(closed_loop_uav.Simulator):
@@ -134,8 +141,9 @@ def main() -> None:
         f"target >= {1e3 / TARGET_MS_PER_SECOND:.0f} x, <= {TARGET_MS_PER_SECOND:.0f} ms/s)"
     )
     print(
-        f"outside the loop: set-up and l_i {cpu_total - _spent['loop']:.1f} s CPU "
-        f"(l_i {_spent['l_i after the trial']:.1f} s); whole trial {wall_total:.1f} s wall"
+        f"outside the loop: CasADi builds {build_time:.1f} s, set-up and l_i "
+        f"{cpu_total - _spent['loop']:.1f} s CPU (l_i {_spent['l_i after the trial']:.1f} s); "
+        f"whole trial {wall_total:.1f} s wall"
     )
 
 

@@ -167,10 +167,11 @@ def _nearest_hits(
                 lengths[spans],
                 np.float32(1.0 / camera.fx),
                 coefficients(
-                    rows_of_kind[obstacle[spans] - start_obstacle],
+                    rows_of_kind,
                     rows[row[spans]],
                     R_WC[:, 0],
                     p_WC,
+                    index=obstacle[spans] - start_obstacle,
                 ),
                 kernel,
             )
@@ -250,8 +251,10 @@ def _unit(x: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # exact to ~1e-5 m); a ray d = d0 + u d1 has linear components in that frame. Coefficient
 # functions take obstacle rows (..., n), d0 (..., 3), d1 (3,) and the camera position p
 # (..., 3), all broadcasting: the renderer passes one span per image row (u is then the
-# pixel's), cast_rays_3d rays x obstacles with d1 = 0. Kernels return the ray parameter of
-# the first hit from outside, or a value >= _MISS or NaN where there is none.
+# pixel's), cast_rays_3d rays x obstacles with d1 = 0. With ``index`` the rows are each
+# obstacle once (p one point) and ``index`` picks an obstacle per ray: the frames are
+# built once per obstacle, not once per span. Kernels return the ray parameter of the
+# first hit from outside, or a value >= _MISS or NaN where there is none.
 
 
 def _components(d0: np.ndarray, d1: np.ndarray, axes: list[np.ndarray]) -> list[np.ndarray]:
@@ -260,7 +263,11 @@ def _components(d0: np.ndarray, d1: np.ndarray, axes: list[np.ndarray]) -> list[
 
 
 def _cylinder_coefficients(
-    cylinders: np.ndarray, d0: np.ndarray, d1: np.ndarray, p: np.ndarray
+    cylinders: np.ndarray,
+    d0: np.ndarray,
+    d1: np.ndarray,
+    p: np.ndarray,
+    index: np.ndarray | None = None,
 ) -> tuple:
     """Coefficients of :func:`_cylinder_kernel`: e1 points from the axis to the camera
     (horizontal), e2 = z x e1."""
@@ -271,16 +278,12 @@ def _cylinder_coefficients(
     e2 = np.stack([-e1[..., 1], e1[..., 0], np.zeros(e1.shape[:-1])], axis=-1)
     low, high = cylinders[..., 3] - p[..., 2], cylinders[..., 4] - p[..., 2]
     cap = np.where(high < 0.0, high, np.where(low > 0.0, low, np.nan))
-    return (
-        *_components(d0, d1, [e1, e2]),
-        d0[..., 2],
-        d1[2],
-        distance,
-        cylinders[..., 2] ** 2,
-        low,
-        high,
-        cap,
-    )
+    r_sq = cylinders[..., 2] ** 2
+    if index is not None:
+        e1, e2, distance, r_sq, low, high, cap = (
+            x[index] for x in (e1, e2, distance, r_sq, low, high, cap)
+        )
+    return (*_components(d0, d1, [e1, e2]), d0[..., 2], d1[2], distance, r_sq, low, high, cap)
 
 
 def _cylinder_kernel(u, a0, a1, b0, b1, z0, z1, distance, r_sq, low, high, cap):  # noqa: ANN001, ANN202
@@ -318,11 +321,18 @@ def _capsule_frame(capsules: np.ndarray, p: np.ndarray) -> tuple:
 
 
 def _capsule_coefficients(
-    capsules: np.ndarray, d0: np.ndarray, d1: np.ndarray, p: np.ndarray
+    capsules: np.ndarray,
+    d0: np.ndarray,
+    d1: np.ndarray,
+    p: np.ndarray,
+    index: np.ndarray | None = None,
 ) -> tuple:
     """Coefficients of :func:`_capsule_kernel`, in :func:`_capsule_frame`."""
-    e0, e1, e2, along, across, length = _capsule_frame(capsules, p)
-    return (*_components(d0, d1, [e0, e1, e2]), along, across, length, capsules[..., 6] ** 2)
+    frame = (*_capsule_frame(capsules, p), capsules[..., 6] ** 2)
+    if index is not None:
+        frame = tuple(x[index] for x in frame)
+    e0, e1, e2, along, across, length, r_sq = frame
+    return (*_components(d0, d1, [e0, e1, e2]), along, across, length, r_sq)
 
 
 def _capsule_kernel(u, a0, a1, b0, b1, c0, c1, along, across, length, r_sq):  # noqa: ANN001, ANN202
@@ -361,13 +371,20 @@ def _ellipsoid_frame(ellipsoids: np.ndarray, p: np.ndarray) -> tuple:
 
 
 def _ellipsoid_coefficients(
-    ellipsoids: np.ndarray, d0: np.ndarray, d1: np.ndarray, p: np.ndarray
+    ellipsoids: np.ndarray,
+    d0: np.ndarray,
+    d1: np.ndarray,
+    p: np.ndarray,
+    index: np.ndarray | None = None,
 ) -> tuple:
     """Coefficients of :func:`_ellipsoid_kernel`, in :func:`_ellipsoid_frame`: the scaled
     ray d / semi-axes has components (d / semi-axes) . e = d . (e / semi-axes)."""
     inverse = 1.0 / ellipsoids[..., 3:6]
     e0, e1, e2, distance = _ellipsoid_frame(ellipsoids, p)
-    return (*_components(d0, d1, [e * inverse for e in (e0, e1, e2)]), distance)
+    frame = (*(e * inverse for e in (e0, e1, e2)), distance)
+    if index is not None:
+        frame = tuple(x[index] for x in frame)
+    return (*_components(d0, d1, list(frame[:3])), frame[3])
 
 
 def _ellipsoid_kernel(u, a0, a1, b0, b1, c0, c1, distance):  # noqa: ANN001, ANN202
