@@ -59,6 +59,20 @@ def _dilate(grid: np.ndarray, r: int) -> np.ndarray:
     return dilated
 
 
+def _unique(values: np.ndarray) -> np.ndarray:
+    """``np.unique`` of a 1D integer array, by sorting: numpy 2.4's hash-based unique
+    took ~230 us for 1200 voxel indices, 40 times a sort."""
+    ordered = np.sort(values)
+    return ordered[_first_of_runs(ordered)]
+
+
+def _first_of_runs(ordered: np.ndarray) -> np.ndarray:
+    """Mask of the first element of each run of equal values in a sorted 1D array."""
+    first = np.ones(ordered.size, dtype=bool)
+    np.not_equal(ordered[1:], ordered[:-1], out=first[1:])
+    return first
+
+
 def _log_odds(probability: float) -> float:
     return float(np.log(probability / (1.0 - probability)))
 
@@ -493,7 +507,10 @@ class VoxelMap:
         ]
         nx, ny, nz = self._shape
         i, j, k = (np.clip(e, -1, n) + 1 for e, n in zip(end_voxels, (nx, ny, nz), strict=True))
-        _, first = np.unique((i * (ny + 2) + j) * (nz + 2) + k, return_index=True)
+        # np.unique(..., return_index=True), by a stable sort (see _unique).
+        keys = (i * (ny + 2) + j) * (nz + 2) + k
+        order = np.argsort(keys, kind="stable")
+        first = order[_first_of_runs(keys[order])]
         wx, wy, wz, length = wx[first], wy[first], wz[first], length[first]
         # Samples every resolution from the camera, short of the ray's end voxel, in
         # padded voxel units (all inside the window after the clipping above, so > 0 and
@@ -539,8 +556,8 @@ class VoxelMap:
         now = log_odds[touched] > self._log_occupied
         before = occupied[touched]
         occupied[touched] = now
-        became_occupied = np.unique(touched[now & ~before])
-        became_free = np.unique(touched[before & ~now])
+        became_occupied = _unique(touched[now & ~before])
+        became_free = _unique(touched[before & ~now])
         self._inflate_incrementally(became_occupied, became_free)
         return FusionStats(
             hit_points=int(hits.size),
@@ -603,6 +620,6 @@ class VoxelMap:
         flat = self._flat_in_window(points[:, 0], points[:, 1], points[:, 2])
         log_odds, occupied = self._log_odds.ravel(), self._occupied.ravel()
         log_odds[flat] = self._log_max
-        fresh = np.unique(flat[~occupied[flat]])
+        fresh = _unique(flat[~occupied[flat]])
         occupied[flat] = True
         self._inflate_incrementally(fresh, np.zeros(0, dtype=np.int64))

@@ -388,7 +388,9 @@ class FlightPlane:
         frontier = np.array([(cell[0] + 1) * width + cell[1] + 1])
         seen[frontier] = True
         while frontier.size:
-            neighbours = np.unique((frontier[:, None] + offsets[None, :]).ravel())
+            # np.unique by sorting (numpy 2.4's hash-based unique is ~40 x slower here).
+            neighbours = np.sort((frontier[:, None] + offsets[None, :]).ravel())
+            neighbours = neighbours[np.r_[True, neighbours[1:] != neighbours[:-1]]]
             neighbours = neighbours[passable[neighbours] & ~seen[neighbours]]
             seen[neighbours] = True
             frontier = neighbours
