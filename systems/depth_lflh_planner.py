@@ -31,6 +31,7 @@ from lflh_drake.uav.safety import (
     FlightMode,
     FlightSafetyConfig,
     decide_flight,
+    remember,
 )
 
 STATE_SIZE = 12  # QuadrotorPlant: x y z, roll pitch yaw, and their time derivatives
@@ -65,6 +66,8 @@ class DepthLfLHMemory:
     plan: LocalPlan | None = None
     deployment: FlightDeploymentState = field(default_factory=FlightDeploymentState)
     status: DepthLfLHStatus = field(default_factory=DepthLfLHStatus)
+    # (3, M) points in W of earlier images the check remembers (uav.safety.remember)
+    remembered: np.ndarray = field(default_factory=lambda: np.zeros((3, 0)))
 
     def __deepcopy__(self, memo: dict) -> DepthLfLHMemory:
         return self
@@ -133,7 +136,8 @@ class DepthLfLHPlanner(LeafSystem):
     (:func:`network_inputs`), runs f_theta on
     :func:`~lflh_drake.planner.depth_planner.depth_network_input` of the image, maps the
     control points to W (p_W = p_WB + R_WP p_P), and hands the plan with the image's
-    points (:func:`~lflh_drake.depth_rendering.depth_to_points` at X_WC) to the check.
+    points (at X_WC) and the remembered points of earlier images now out of view
+    (:func:`~lflh_drake.uav.safety.remember`) to the check.
     Abstract state: :class:`DepthLfLHMemory`.
 
     Parameters: ``network`` (a :class:`~lflh_drake.planner.depth_planner.DepthPlanner`,
@@ -247,12 +251,13 @@ class DepthLfLHPlanner(LeafSystem):
             )
         return depth
 
-    def _view(self, context: Context, state: np.ndarray) -> DepthView:
+    def _view(self, context: Context, state: np.ndarray, remembered: np.ndarray) -> DepthView:
         if self._camera_pose_port.HasValue(context):
             X_WC = self._camera_pose_port.Eval(context)
         else:
             X_WC = camera_pose(RigidTransform(RollPitchYaw(state[3:6]), state[0:3]), self._camera)
-        return DepthView.of(self._depth_image(context), self._camera, X_WC)
+        depth = self._depth_image(context)
+        return DepthView(depth, self._camera, X_WC, remembered, self._safety.check_stride)
 
     def _update(self, context: Context, state: State) -> None:
         state.get_mutable_abstract_state(self._memory_index).set_value(self.step(context))
@@ -263,6 +268,7 @@ class DepthLfLHPlanner(LeafSystem):
         started = _time.thread_time()
         previous = self.memory(context)
         x = np.asarray(self._state_port.Eval(context), dtype=float)
+        view = self._view(context, x, previous.remembered)
         decision = decide_flight(
             previous.deployment,
             context.get_time(),
@@ -270,12 +276,13 @@ class DepthLfLHPlanner(LeafSystem):
             x[6:9],
             float(x[5]),
             np.asarray(self._goal_port.Eval(context), dtype=float),
-            self._view(context, x),
+            view,
             lambda: self.propose(context),
             self._robot.collision_radius,
             self._robot.max_acceleration,
             self._safety,
         )
+        remembered = remember(previous.remembered, view, x[0:3], self._safety)
         counts = previous.status
         stopped = (
             previous.deployment.mode == FlightMode.DRIVE
@@ -288,7 +295,7 @@ class DepthLfLHPlanner(LeafSystem):
             planning_time_s=counts.planning_time_s + _time.thread_time() - started,
             branch=decision.branch,
         )
-        return DepthLfLHMemory(decision.plan, decision.state, status)
+        return DepthLfLHMemory(decision.plan, decision.state, status, remembered)
 
     def _calc_reference(self, context: Context, output: AbstractValue) -> None:
         plan = self.memory(context).plan

@@ -23,6 +23,7 @@ from lflh_drake.uav.safety import (
     goal_side,
     in_view,
     plan_collision_time,
+    remember,
 )
 
 CAMERA = DepthCameraConfig.preset("160x120")
@@ -39,7 +40,7 @@ def _line_plan(start, velocity, time=0.0, duration=2.5, knot_span=0.1):
 
 def _view(obstacles, position=(0.0, 0.0, HEIGHT), yaw=0.0):
     X_WC = camera_pose(RigidTransform(RollPitchYaw(0.0, 0.0, yaw), np.array(position)), CAMERA)
-    return DepthView.of(render_depth(X_WC, CAMERA, obstacles), CAMERA, X_WC)
+    return DepthView(render_depth(X_WC, CAMERA, obstacles), CAMERA, X_WC)
 
 
 def _pillar(x, y, radius=0.3):
@@ -106,9 +107,8 @@ def test_arc_plan_turns_by_its_angle_from_rest_to_rest(sign):
     left = np.array([-math.sin(heading), math.cos(heading), 0.0])
     end = p0 + r * math.sin(angle) * forward + sign * r * (1.0 - math.cos(angle)) * left
     np.testing.assert_allclose(plan.sample([plan.end_time])[0], end, atol=1e-12)
-    # It starts within knot_span^2 |a| / 6 (2 mm) of the body.
-    np.testing.assert_allclose(plan.sample([2.0])[0], p0, atol=2e-3)
-    np.testing.assert_allclose(plan.sample([2.0, plan.end_time], 1), 0.0, atol=0.05)
+    np.testing.assert_allclose(plan.state(2.0), [p0, np.zeros(3), np.zeros(3)], atol=1e-12)
+    np.testing.assert_allclose(plan.sample([plan.end_time], 1), 0.0, atol=1e-12)
     times = np.linspace(2.0, plan.end_time, 200)
     samples = plan.sample(times)
     np.testing.assert_allclose(samples[:, 2], HEIGHT)  # level
@@ -188,7 +188,9 @@ def test_stop_then_turn_toward_the_goal_then_fly_when_clear():
     # At rest: an arc to the goal's side (left), clear of the pillar.
     decision = _decide(stopping, [0.02, 0.0, 0.0], into, blocked)
     assert decision.branch == FlightBranch.TURN and decision.state.mode == FlightMode.TURNING
-    assert decision.plan.sample([decision.plan.end_time])[0][1] > 0.1
+    config = FlightSafetyConfig()
+    left = config.arc_radius * (1.0 - math.cos(config.arc_angle))
+    assert decision.plan.sample([decision.plan.end_time])[0][1] == pytest.approx(left)
     # While the arc lasts it is kept; once f_theta's plan is clear, it flies.
     turning = decision.state
     assert _decide(turning, [0.3, 0.1, 0.0], into, blocked, time=1.3).plan is decision.plan
@@ -241,3 +243,29 @@ def test_view_points_are_the_image_points_within_reach():
     depth = view.depth[view.depth > 0.0]
     assert near.shape[1] == np.count_nonzero(depth <= 2.0) < every.shape[1]
     np.testing.assert_allclose(near, every[:, depth <= 2.0], atol=1e-9)
+
+
+def test_memory_keeps_what_left_the_view_near_the_body():
+    """A pillar seen ahead, then out of view after a turn: remembered, it still stops a
+    plan into it; once the body is far from it, it is forgotten; what is in view now is
+    left to the current image."""
+    config = FlightSafetyConfig()
+    seen = _view(_pillar(1.0, 0.0, radius=0.2))
+    memory = remember(np.zeros((3, 0)), seen, [0.0, 0.0, HEIGHT], config)
+    assert memory.shape[1] > 10
+    assert np.linalg.norm(memory - [[0.0], [0.0], [HEIGHT]], axis=0).max() <= config.memory_reach
+    turned = _view(Obstacles3D.empty(ground_z=0.0), yaw=math.pi / 2)  # looking along +y
+    assert in_view(memory.T, turned.X_WC, CAMERA).sum() == 0
+    kept = remember(memory, turned, [0.0, 0.0, HEIGHT], config)
+    np.testing.assert_allclose(kept[:, : memory.shape[1]], memory)
+    # Sliding sideways along -x toward the pillar (behind the camera now): refused.
+    toward = _line_plan([0.0, 0.0, HEIGHT], [1.0, 0.0, 0.0])
+    no_seen = FlightSafetyConfig(require_seen=False)
+    with_memory = DepthView(turned.depth, CAMERA, turned.X_WC, kept)
+    assert plan_collision_time(toward, 0.0, with_memory, RADIUS, no_seen) < 1.0
+    assert plan_collision_time(toward, 0.0, turned, RADIUS, no_seen) == math.inf
+    # In view again, the remembered points give way to the current image.
+    again = DepthView(seen.depth, CAMERA, seen.X_WC, kept)
+    assert again.remembered.shape[1] == 0
+    # Far away, forgotten.
+    assert remember(kept, turned, [10.0, 0.0, HEIGHT], config).shape[1] == 0

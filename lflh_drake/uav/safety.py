@@ -8,8 +8,9 @@ notes sec. 3). Here, every 10 Hz planning step:
    ``horizon`` s (1 s) at most ``max_sample_spacing`` m apart, and the body sphere
    (``QuadrotorConfig.collision_radius`` + ``margin``) at each sample is tested against
    the points of the current depth image, the ground and the ceiling
-   (:func:`first_collision_time`); samples away from the body must lie in the camera's
-   view (:func:`in_view`): what the image does not show is not known to be free;
+   (:func:`first_collision_time`); samples away from the body over the first
+   ``seen_horizon`` s must lie in the camera's view (:func:`in_view`): what the image
+   does not show is not known to be free;
 2. clear: the plan is flown (:attr:`FlightBranch.NETWORK`); else the body brakes to rest
    at the controller's acceleration limit (:func:`braking_plan`, ``STOP``);
 3. at rest, it turns on small arcs (:func:`arc_plan`, ``TURN``: the SE(3) controller
@@ -17,7 +18,12 @@ notes sec. 3). Here, every 10 Hz planning step:
    this way cannot turn in place), toward the goal's side first, each arc checked like
    a plan, until f_theta's plan on the new image is clear. When neither side's arc is
    clear, the body backs off on an arc behind it (``BACK``: out of the camera's view, so
-   unchecked; it came from there).
+   checked against the remembered images only), and if that is not clear either, it
+   hovers (``HOLD``) until something is.
+
+The check tests the body against the current image and the points of earlier images
+that are now out of view, within 2 m of the body (:func:`remember`): the camera sees
+nothing beside the body.
 
 f_theta is asked at every step, also while braking or turning, so the first clear plan
 ends a recovery. :func:`decide_flight` is the whole state machine; the system that
@@ -28,6 +34,7 @@ Units: m, s, rad; positions and points in W.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -46,13 +53,18 @@ if TYPE_CHECKING:
     from lflh_drake.navigation.ego_local_planner import LocalPlan
 
 
+_SAMPLES_PER_BOX = 8  # checked body positions per bounding box of the points tested
+_RAY_TOLERANCE = 1e-9  # in normalised image coordinates
+
+
 class FlightBranch(IntEnum):
     """What the deployed quadrotor planner flies after one planning step."""
 
     NETWORK = 0  # f_theta's plan, checked clear over the horizon
     STOP = 1  # braking to rest: f_theta's plan was predicted to collide within the horizon
     TURN = 2  # a small checked arc that turns the camera, until f_theta's plan clears
-    BACK = 3  # no arc was clear: backing off on an arc the way the body came (unchecked)
+    BACK = 3  # no arc was clear: backing off on an arc behind, checked against memory only
+    HOLD = 4  # nothing was clear: hovering in place
 
     @property
     def label(self) -> str:
@@ -98,8 +110,24 @@ class FlightSafetyConfig:
     # sideways at a few cm/s otherwise slid the body into a pillar beside it.
     require_seen: bool = True
     blind_reach: float = 0.05  # m
+    # s of the plan that must be in view: later parts come into view before they are
+    # flown (the plan is checked again on every image at 10 Hz, and the controller yaws
+    # the camera toward the direction of flight), and a plan curving toward a goal off
+    # to the side would otherwise never be clear.
+    seen_horizon: float = 0.5
+    # Points of earlier images within memory_reach (m; 0: none) of the body, at every
+    # memory_stride-th pixel (8 cm apart at 2 m for 160 x 120), join the check while
+    # they are out of view (remember).
+    memory_reach: float = 2.0
+    memory_stride: int = 4
+    # The current image's pixels checked: every check_stride-th row and column (4 cm
+    # apart at 2 m for 160 x 120, against a 0.25 m sphere).
+    check_stride: int = 2
     stop_speed: float = 0.1  # m/s: below it the body counts as at rest (STOP ends)
-    arc_radius: float = 0.3  # m
+    # An arc moves the body forward by r sin(angle) toward what stopped it, and turns the
+    # camera by about angle / 2 (the controller yaws along the arc's chord); its end
+    # lies angle / 2 off the camera's axis, which must stay inside the view (+-39 deg).
+    arc_radius: float = 0.2  # m
     arc_angle: float = float(np.deg2rad(60.0))  # rad swept by one arc
     arc_speed: float = 0.5  # m/s, the peak speed on an arc
     knot_span: float = 0.1  # s of the braking and arc B-splines
@@ -108,6 +136,7 @@ class FlightSafetyConfig:
         positive = (
             "horizon",
             "max_sample_spacing",
+            "seen_horizon",
             "stop_speed",
             "arc_radius",
             "arc_angle",
@@ -119,8 +148,17 @@ class FlightSafetyConfig:
                 raise ValueError(
                     f"FlightSafetyConfig.{name} must be > 0, got {getattr(self, name)}"
                 )
-        if not self.margin >= 0.0:
-            raise ValueError(f"FlightSafetyConfig.margin must be >= 0, got {self.margin}")
+        for name in ("margin", "memory_reach"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(
+                    f"FlightSafetyConfig.{name} must be >= 0, got {getattr(self, name)}"
+                )
+        for name in ("memory_stride", "check_stride"):
+            stride = getattr(self, name)
+            if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+                raise ValueError(
+                    f"FlightSafetyConfig.{name} must be an integer >= 1, got {stride!r}"
+                )
 
 
 @dataclass(frozen=True)
@@ -182,18 +220,29 @@ def first_collision_time(
         hit |= positions[:, 2] - radius < floor
     if ceiling is not None:
         hit |= positions[:, 2] + radius > ceiling
-    # Only points within the samples' padded bounding box can be hit.
+    first = int(np.argmax(hit)) if hit.any() else len(times)
+    # Only points within the padded bounding box of a run of samples can be hit by them:
+    # runs in time order, up to the first hit.
     low, high = positions.min(axis=0) - radius, positions.max(axis=0) + radius
     near = points_W[:, np.all((points_W >= low[:, None]) & (points_W <= high[:, None]), axis=0)]
-    if near.shape[1]:
-        squared = ((positions[:, :, None] - near[None, :, :]) ** 2).sum(axis=1)  # (T, P)
-        hit |= (squared < radius**2).any(axis=1)
-    return float(times[np.argmax(hit)]) if hit.any() else math.inf
+    for start in range(0, first, _SAMPLES_PER_BOX):
+        block = positions[start : min(start + _SAMPLES_PER_BOX, first)]
+        low, high = block.min(axis=0) - radius, block.max(axis=0) + radius
+        inside = np.all((near >= low[:, None]) & (near <= high[:, None]), axis=0)
+        if not inside.any():
+            continue
+        squared = ((block[:, :, None] - near[None, :, inside]) ** 2).sum(axis=1)  # (B, P)
+        touched = (squared < radius**2).any(axis=1)
+        if touched.any():
+            first = start + int(np.argmax(touched))
+            break
+    return float(times[first]) if first < len(times) else math.inf
 
 
 class DepthView:
     """What one depth image ``depth`` (H, W, m along the optical axis, 0: no return) of
-    ``camera`` taken from ``X_WC`` shows: its points in W, computed once per reach.
+    ``camera`` taken from ``X_WC`` shows: its points in W, computed once per reach, and
+    ``remembered`` (3, M) points in W of earlier images (:func:`remember`).
 
     A check needs only the points that a body sphere on the plan can touch, and a point
     at Euclidean distance <= d from the camera has a depth <= d, so only those pixels are
@@ -202,7 +251,12 @@ class DepthView:
     """
 
     def __init__(
-        self, depth: np.ndarray, camera: DepthCameraConfig, X_WC: RigidTransform | np.ndarray
+        self,
+        depth: np.ndarray,
+        camera: DepthCameraConfig,
+        X_WC: RigidTransform | np.ndarray,
+        remembered: np.ndarray | None = None,
+        stride: int = 1,
     ) -> None:
         depth = np.asarray(depth)
         if depth.shape != (camera.height, camera.width):
@@ -213,14 +267,13 @@ class DepthView:
         self.depth = depth
         self.camera = camera
         self.X_WC = X_WC.GetAsMatrix4() if hasattr(X_WC, "GetAsMatrix4") else np.asarray(X_WC)
+        # What the camera sees now, the image shows (as it is now): only the remembered
+        # points out of its view are kept.
+        remembered = np.zeros((3, 0)) if remembered is None else np.asarray(remembered)
+        self.remembered = remembered[:, ~in_view(remembered.T, self.X_WC, camera)]
+        self._stride = stride
         self._reach = -math.inf
         self._points = np.zeros((3, 0))
-
-    @classmethod
-    def of(
-        cls, depth: np.ndarray, camera: DepthCameraConfig, X_WC: RigidTransform | np.ndarray
-    ) -> DepthView:
-        return cls(depth, camera, X_WC)
 
     @property
     def points_W(self) -> np.ndarray:
@@ -228,16 +281,57 @@ class DepthView:
         return self.points_within(math.inf)
 
     def points_within(self, reach: float) -> np.ndarray:
-        """(3, P) the points in W of the pixels whose depth is at most ``reach`` (m)
-        (and more: the points of the largest reach asked so far)."""
+        """(3, P) the points in W of the pixels (every ``stride``-th row and column)
+        whose depth is at most ``reach`` (m) (and more: the points of the largest reach
+        asked so far)."""
         if reach > self._reach:
-            from lflh_drake.depth_rendering import pixel_rays
-
-            near = (self.depth > 0.0) & (self.depth <= reach)
-            p_C = pixel_rays(self.camera)[near] * self.depth[near][:, None].astype(float)
-            self._points = self.X_WC[:3, :3] @ p_C.T + self.X_WC[:3, 3:4]
+            self._points = self.sparse_points(reach, self._stride)
             self._reach = reach
         return self._points
+
+    def sparse_points(self, reach: float, stride: int) -> np.ndarray:
+        """(3, P) the points in W of every ``stride``-th row and column's pixels whose
+        depth is at most ``reach`` (m)."""
+        from lflh_drake.depth_rendering import pixel_rays
+
+        depth = self.depth[::stride, ::stride]
+        near = (depth > 0.0) & (depth <= reach)
+        p_C = pixel_rays(self.camera)[::stride, ::stride][near] * depth[near][:, None]
+        return self.X_WC[:3, :3] @ p_C.T.astype(float) + self.X_WC[:3, 3:4]
+
+    def obstacle_points(self, reach: float) -> np.ndarray:
+        """(3, P) what the check tests the body against: the image's points within
+        ``reach`` (:meth:`points_within`) and the remembered ones."""
+        if self.remembered.shape[1] == 0:
+            return self.points_within(reach)
+        return np.hstack([self.points_within(reach), self.remembered])
+
+
+def remember(
+    remembered: np.ndarray,
+    view: DepthView,
+    position: ArrayLike,
+    config: FlightSafetyConfig,
+) -> np.ndarray:
+    """(3, M) the points the check remembers after this step: the remembered ones out of
+    the current view, then this image's (every ``config.memory_stride``-th pixel), all
+    within ``config.memory_reach`` of the body at ``position`` (m).
+
+    The camera sees nothing beside the body (at 0.3 m ahead its view is 0.5 m wide), so
+    an obstacle that a turn or a curve brings alongside is known only from the images
+    taken before: without this memory a stand-in planner's turning arcs grazed a pillar
+    they had stopped for, and with a memory of the last 1.5 s only, a body hovering by a
+    pillar forgot it and turned into it. What the current view covers, its image shows
+    as it is now, so remembered points there are dropped (which also keeps a hovering
+    body's memory from filling with copies of one obstacle). ``memory_reach`` 0: none.
+    """
+    if config.memory_reach <= 0.0:
+        return np.zeros((3, 0))
+    position = np.asarray(position, dtype=float)
+    kept = remembered[:, ~in_view(remembered.T, view.X_WC, view.camera)]
+    points = np.hstack([kept, view.sparse_points(config.memory_reach, config.memory_stride)])
+    near = np.linalg.norm(points - position[:, None], axis=0) <= config.memory_reach
+    return points[:, near]
 
 
 def in_view(positions: ArrayLike, X_WC: np.ndarray, camera: DepthCameraConfig) -> np.ndarray:
@@ -250,8 +344,11 @@ def in_view(positions: ArrayLike, X_WC: np.ndarray, camera: DepthCameraConfig) -
     ahead = depth > 0.0
     safe_depth = np.where(ahead, depth, 1.0)
     u, v = p_C[:, 0] / safe_depth, p_C[:, 1] / safe_depth
-    u_low, u_high = (0.5 - camera.cx) / camera.fx, (camera.width - 0.5 - camera.cx) / camera.fx
-    v_low, v_high = (0.5 - camera.cy) / camera.fy, (camera.height - 0.5 - camera.cy) / camera.fy
+    # The outermost pixel centres' rays count as inside (their points, rounded, too).
+    u_low = (0.5 - camera.cx) / camera.fx - _RAY_TOLERANCE
+    u_high = (camera.width - 0.5 - camera.cx) / camera.fx + _RAY_TOLERANCE
+    v_low = (0.5 - camera.cy) / camera.fy - _RAY_TOLERANCE
+    v_high = (camera.height - 0.5 - camera.cy) / camera.fy + _RAY_TOLERANCE
     return (
         ahead
         & (depth <= camera.range_max)
@@ -276,11 +373,12 @@ def plan_collision_time(
     positions = plan.sample(times)
     heights = (config.ground_height, config.ceiling_height)
     reach = float(np.linalg.norm(positions - view.X_WC[:3, 3], axis=1).max()) + radius
-    points_W = view.points_within(reach)
+    points_W = view.obstacle_points(reach)
     collision = first_collision_time(times, positions, points_W, radius, heights)
     if config.require_seen:
         far = np.linalg.norm(positions - positions[0], axis=1) > config.blind_reach
-        unseen = far & ~in_view(positions, view.X_WC, view.camera)
+        soon = times <= time + config.seen_horizon
+        unseen = far & soon & ~in_view(positions, view.X_WC, view.camera)
         if unseen.any():
             collision = min(collision, float(times[np.argmax(unseen)]))
     return collision - time
@@ -362,7 +460,10 @@ def arc_plan(
             + radius * (1.0 - np.cos(swept))[:, None] * left
         )
 
-    return _plan_through(along, duration, time, config.knot_span)
+    # From rest exactly: the first three control points at the start (p0, v = a = 0).
+    control = _plan_through(along, duration, time, config.knot_span).control_points
+    control[:3] = p0
+    return _local_plan(control, config.knot_span, time, "recovery")
 
 
 # --------------------------------------------------------------------------- state machine
@@ -426,6 +527,11 @@ def decide_flight(
         arc = arc_plan(position, yaw, side, time, config)
         if math.isinf(plan_collision_time(arc, time, view, checked_radius, config)):
             return finish(arc, FlightBranch.TURN, FlightMode.TURNING, side)
+    # Behind the camera only the remembered images tell what is there.
     back = arc_plan(position, yaw + math.pi, sign, time, config)
     back = _local_plan(back.control_points, back.knot_span, back.start_time, "back")
-    return finish(back, FlightBranch.BACK, FlightMode.TURNING, sign)
+    unseen_ok = dataclasses.replace(config, require_seen=False)
+    if math.isinf(plan_collision_time(back, time, view, checked_radius, unseen_ok)):
+        return finish(back, FlightBranch.BACK, FlightMode.TURNING, sign)
+    hold = _local_plan(np.repeat(position[None], 4, axis=0), config.knot_span, time, "hold")
+    return finish(hold, FlightBranch.HOLD, FlightMode.STOPPING, sign)
