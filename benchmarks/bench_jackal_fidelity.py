@@ -7,7 +7,7 @@ alone and of closed-loop runs under ``--realism ideal`` and ``jackal`` in the sa
 process, and whether a run's outcome moves with the integrator's maximum step under each
 realism. Writes the responses as a PNG (``--figure``).
 
-    python benchmarks/bench_jackal_fidelity.py [--figure jackal_fidelity.png] [--worlds 2]
+    python benchmarks/bench_jackal_fidelity.py [--figure jackal_fidelity.png] [--worlds 1]
 """
 
 from __future__ import annotations
@@ -179,7 +179,7 @@ def step_dependence(world: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--figure", default="jackal_fidelity.png", help="PNG path ('' for none)")
-    parser.add_argument("--worlds", type=int, default=2, help="tuning worlds per planner")
+    parser.add_argument("--worlds", type=int, default=1, help="tuning worlds per planner")
     parser.add_argument("--planners", default="lflh,dwa")
     parser.add_argument(
         "--step-world", type=int, default=1, help="tuning world of the step check (-1: none)"

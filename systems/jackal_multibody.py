@@ -97,10 +97,10 @@ class JackalDiffDriveController(LeafSystem):
 
     Discrete state: the ramped (v [m/s], omega [rad/s]), updated every
     ``multibody.time_step``: the command is clipped to the robot's velocity limits and
-    approached at its acceleration limits (:func:`~lflh_drake.jackal_multibody.limit_speeds`).
-
-    Output ``wheel_desired_state``: (q_d, v_d) of the wheel joints in :data:`WHEELS` order
-    for the plant's PD servos (rad, rad/s; position gains are zero, so q_d is unused).
+    approached at its acceleration limits (:func:`~lflh_drake.jackal_multibody.limit_speeds`);
+    and, updated with it, output ``wheel_desired_state``: (q_d, v_d) of the wheel joints in
+    :data:`WHEELS` order for the plant's PD servos (rad, rad/s; position gains are zero, so
+    q_d is unused), v_d from :func:`~lflh_drake.jackal_multibody.wheel_speeds`.
     Output ``state``: (x [m], y [m], yaw [rad], v [m/s], omega [rad/s]) of the chassis
     frame C in W (:func:`~lflh_drake.jackal_multibody.planar_state`); ``pose``: its
     first three entries, X_WC.
@@ -121,14 +121,14 @@ class JackalDiffDriveController(LeafSystem):
         self._plant_state_port = self.DeclareVectorInputPort(
             "plant_state", num_positions + num_velocities
         )
+        self._velocity_limits = robot.velocity_limits
+        self._acceleration_limits = robot.acceleration_limits
+        self._left = np.array([side > 0.0 for _, _, side in WHEELS])
         self._ramp_index = self.DeclareDiscreteState(COMMAND_SIZE)
+        # Held in state, so that the plant reads it without a Python call per step.
+        self._wheel_index = self.DeclareDiscreteState(2 * len(WHEELS))
         self.DeclarePeriodicDiscreteUpdateEvent(multibody.time_step, 0.0, self._update_ramp)
-        self.DeclareVectorOutputPort(
-            "wheel_desired_state",
-            2 * len(WHEELS),
-            self._calc_wheel_desired_state,
-            prerequisites_of_calc={self.xd_ticket()},
-        )
+        self.DeclareStateOutputPort("wheel_desired_state", self._wheel_index)
         self._state_output = self.DeclareVectorOutputPort(
             "state",
             STATE_SIZE,
@@ -140,25 +140,23 @@ class JackalDiffDriveController(LeafSystem):
         )
 
     def _update_ramp(self, context: Context, discrete_state: DiscreteValues) -> None:
-        robot = self._robot
         ramp = limit_speeds(
             context.get_discrete_state(self._ramp_index).value(),
             self._command_port.Eval(context),
             self._multibody.time_step,
-            robot.velocity_limits,
-            robot.acceleration_limits,
+            self._velocity_limits,
+            self._acceleration_limits,
         )
-        discrete_state.get_mutable_vector(self._ramp_index).SetFromVector(ramp)
+        self._set(discrete_state, ramp)
 
-    def _calc_wheel_desired_state(self, context: Context, output: BasicVector) -> None:
+    def _set(self, discrete_state: DiscreteValues, ramp: np.ndarray) -> None:
         config = self._multibody
-        left, right = wheel_speeds(
-            context.get_discrete_state(self._ramp_index).value(),
-            config.wheel_radius,
-            config.wheel_separation,
+        left, right = wheel_speeds(ramp, config.wheel_radius, config.wheel_separation)
+        rates = np.where(self._left, left, right)
+        discrete_state.get_mutable_vector(self._ramp_index).SetFromVector(ramp)
+        discrete_state.get_mutable_vector(self._wheel_index).SetFromVector(
+            np.concatenate([np.zeros(len(WHEELS)), rates])
         )
-        rates = [left if side > 0.0 else right for _, _, side in WHEELS]
-        output.SetFromVector(np.concatenate([np.zeros(len(WHEELS)), rates]))
 
     def _calc_state(self, context: Context, output: BasicVector) -> None:
         x = self._plant_state_port.Eval(context)
@@ -170,7 +168,7 @@ class JackalDiffDriveController(LeafSystem):
 
     def set_ramp(self, context: Context, velocity: ArrayLike) -> None:
         """Set the ramped (v, omega) in this system's context (e.g. a start in motion)."""
-        context.SetDiscreteState(self._ramp_index, np.asarray(velocity, dtype=float))
+        self._set(context.get_mutable_discrete_state(), np.asarray(velocity, dtype=float))
 
 
 def _add_robot(
