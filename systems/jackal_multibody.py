@@ -2,7 +2,7 @@
 
 :class:`JackalMultibody` is a Diagram with the same ``command`` input and ``state`` /
 ``pose`` outputs as :class:`~lflh_drake.systems.jackal_plant.JackalPlant`, so a closed
-loop can swap one for the other. Inside it:
+loop can swap one for the other. Inside it::
 
     command -> JackalDiffDriveController -> wheel velocity servos -> MultibodyPlant
                          ^                                                 |
