@@ -15,6 +15,7 @@ from lflh_drake.uav.synthesis import (
     UavSynthesisConfig,
     body_attitude,
     camera_pose_in_plan_frame,
+    local_goals,
     plan_angular_velocity,
     synthesize_plan,
     within_clearance,
@@ -110,6 +111,38 @@ def test_kept_sets_keep_their_clearance_and_the_image_sees_an_obstacle_ahead():
     camera = DepthPlannerConfig().camera
     v_bottom = (camera.height - 0.5 - camera.cy) / camera.fy
     assert image[-1].max() == pytest.approx(1.5 / v_bottom, rel=1e-3)
+
+
+def test_local_goal_lies_toward_the_flight_goal_as_deployment_computes_it():
+    # Two plans along a flight with yaw pi/2 (heading +y in W); the goal at (0, 20, 2).
+    times = np.arange(700) * DT
+    trajectory = np.zeros((700, 10))
+    trajectory[:, 1] = 1.0 * times  # flying along +y at 1 m/s, 1.5 m up
+    trajectory[:, 2] = 1.5
+    trajectory[:, 4] = 1.0
+    trajectory[:, 9] = np.pi / 2
+    plans = np.stack([straight_plan((1.0, 0.0, 0.0))] * 2)
+    plans[1, :, 1] += 0.3 * TIMES**2  # this plan veers left: its end is off the line
+    dataset = QuadrotorPlanDataset(
+        plans=plans,
+        dt=DT,
+        max_speed=2.0,
+        seed=0,
+        policy="ego",
+        start_times=np.array([0.0, 0.5]),
+        trajectory=trajectory,
+        times=times,
+        goals=np.array([[0.0, 0.0, 20.0, 2.0]]),
+    )
+    goals = local_goals(dataset, UavSynthesisConfig())
+    # In P (x along +y of W, y along -x of W): the goal is 20 - 0.5 m ahead, 0.5 m up.
+    for goal, ahead in zip(goals, (20.0, 19.5), strict=True):
+        direction = np.array([ahead, 0.0, 0.5]) / np.hypot(ahead, 0.5)
+        np.testing.assert_allclose(goal, 5.0 * direction, atol=1e-9)
+    along_plan = local_goals(dataset, UavSynthesisConfig(local_goal="plan"))
+    assert along_plan[1, 1] > 0.1  # the veering plan's own point
+    no_goals = QuadrotorPlanDataset(plans=plans, dt=DT, max_speed=2.0, seed=0, policy="random")
+    np.testing.assert_allclose(local_goals(no_goals, UavSynthesisConfig()), along_plan)
 
 
 @pytest.fixture(scope="module")

@@ -26,11 +26,15 @@ non-returns and everything beyond ``max_depth`` set to ``max_depth``, is cropped
 pillar does not vanish as in averaging).
 
 The local goal (:func:`quadrotor_local_goal`, one definition): the point ``lookahead``
-along a path from the body, or the path's end if it is shorter. Synthesis gives it the
-plan; deployment the straight line to the global goal. The default lookahead is
-``QUADROTOR_LOCAL_GOAL_DISTANCE`` = 5 m, the distance a plan covers at the maximum speed
-(2 m/s x 2.5 s), so a training goal is its plan's end, as Ego-Planner's decoder pins it,
-and a far global goal reads as "fly at full speed".
+along a path from the body, or the path's end if it is shorter. Deployment passes the
+straight line to the global goal; synthesis the straight line to the goal the recorded
+flight was heading for (the plan itself where the plans file has no goals), so f_theta
+trains on the input it gets in flight, and the image has to explain why the plan leaves
+that line. (Trained on goals along the plan, i.e. its end, the planner knew where its
+plan went without the image: in closed loop its network branch flew 12 % of the steps,
+against 38 % with flight goals; 2 trials, ``lflh`` forest, preliminary g_psi.) The
+default lookahead ``QUADROTOR_LOCAL_GOAL_DISTANCE`` = 5 m is the distance a plan covers
+at the maximum speed (2 m/s x 2.5 s).
 """
 
 from __future__ import annotations
@@ -175,8 +179,8 @@ def quadrotor_local_goal(
     """(3,) the local goal in P: the point ``lookahead`` (m) along the polyline
     ``path_P`` (N, 3), which starts at the body, or its last point if it is shorter.
 
-    Synthesis passes the plan's positions; deployment ``[0, goal_P]``, the straight line
-    to the global goal expressed in P.
+    Deployment passes ``[0, goal_P]``, the straight line to the global goal expressed in
+    P; synthesis the same line to the recorded flight's goal (or the plan's positions).
     """
     path_P = np.asarray(path_P, dtype=float)
     if path_P.ndim != 2 or path_P.shape[1] != 3 or len(path_P) < 1:

@@ -21,6 +21,7 @@ def _synthesize(args: argparse.Namespace) -> int:
         args.out,
         UavSynthesisConfig(
             sets_per_plan=args.sets_per_plan,
+            local_goal=args.local_goal,
             planner=DepthPlannerConfig(local_goal_distance=goal_distance),
         ),
         workers=args.workers,
@@ -49,6 +50,14 @@ def add_synthesize_parser(uav_verbs: argparse._SubParsersAction) -> argparse.Arg
         type=float,
         default=None,
         help="m along each plan (default 5: a plan's reach at full speed, so its end)",
+    )
+    synthesize.add_argument(
+        "--local-goal",
+        choices=("flight", "plan"),
+        default="flight",
+        help="flight: on the straight line to the goal the flight was heading for, as "
+        "deployment computes it (plans of random flights have none: along the plan); plan: "
+        "along the plan",
     )
     synthesize.add_argument("--workers", type=int, default=2)
     synthesize.add_argument("--seed", type=int, default=0)

@@ -29,7 +29,8 @@ Training-set schema (``DIR/training_set.npz``, written by ``lflh uav synthesize`
 key                     shape            meaning
 ======================  ===============  ==============================================
 ``depth``               (S, h, w) f2     network input depth (m) from the plan's start
-``local_goals``         (S, 3) f4        :func:`quadrotor_local_goal` of the plan (P, m)
+``local_goals``         (S, 3) f4        :func:`quadrotor_local_goal` toward the flight's
+                                         goal (:func:`local_goals`; P, m)
 ``velocities``          (S, 3) f4        v(0) in P (m/s)
 ``angular_velocities``  (S, 3) f4        the body's angular velocity at t = 0 in P
                                          (rad/s), from the attitude's rate
@@ -91,7 +92,18 @@ class UavSynthesisConfig:
     default_flight_height: float = 1.5  # m
     plan_stride: int = 5  # stored plan samples: every 5th, 0.025 s
     attitude_rate_step: int = 4  # samples (0.02 s) of the attitude's finite difference
+    # "flight": the local goal on the straight line to the goal the flight was heading
+    # for, as deployment computes it; "plan": along the plan itself.
+    local_goal: str = "flight"
     planner: DepthPlannerConfig = field(default_factory=DepthPlannerConfig)
+
+    def __post_init__(self) -> None:
+        if self.local_goal not in ("flight", "plan"):
+            raise ValueError(
+                f"UavSynthesisConfig.local_goal must be 'flight' or 'plan', got {self.local_goal!r}"
+            )
+        if self.sets_per_plan < 1:
+            raise ValueError(f"sets_per_plan must be >= 1, got {self.sets_per_plan}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -263,6 +275,41 @@ def plan_yaws(dataset) -> np.ndarray | None:  # noqa: ANN001
     return np.unwrap(dataset.trajectory[index, 9], axis=1)
 
 
+def flight_goals(dataset) -> np.ndarray | None:  # noqa: ANN001
+    """(n, 3) the global goal each plan's flight was heading for, in the plan's frame P
+    (m): the last goal issued before the plan's start; None where the plans file has no
+    goals (``--policy random``) or no trajectory."""
+    if dataset.goals is None or len(dataset.goals) == 0 or dataset.trajectory is None:
+        return None
+    if dataset.start_times is None or dataset.times is None:
+        return None
+    rows = np.searchsorted(dataset.times, dataset.start_times - 1e-9)
+    rows = np.clip(rows, 0, len(dataset.times) - 1)
+    issued = np.searchsorted(dataset.goals[:, 0], dataset.start_times + 1e-9, side="right") - 1
+    if (issued < 0).any():
+        return None
+    offset = dataset.goals[issued, 1:4] - dataset.trajectory[rows, 0:3]
+    cos, sin = np.cos(dataset.trajectory[rows, 9]), np.sin(dataset.trajectory[rows, 9])
+    return np.column_stack(
+        [
+            cos * offset[:, 0] + sin * offset[:, 1],
+            -sin * offset[:, 0] + cos * offset[:, 1],
+            offset[:, 2],
+        ]
+    )
+
+
+def local_goals(dataset, config: UavSynthesisConfig) -> np.ndarray:  # noqa: ANN001
+    """(n, 3) each plan's local goal in P: :func:`quadrotor_local_goal` on the straight
+    line to its flight's global goal (what deployment gives f_theta), where
+    ``config.local_goal`` is ``"flight"`` and the plans file has goals; else on the plan."""
+    distance = config.planner.local_goal_distance
+    goals = flight_goals(dataset) if config.local_goal == "flight" else None
+    if goals is None:
+        return np.stack([quadrotor_local_goal(p[:, :3], distance) for p in dataset.plans])
+    return np.stack([quadrotor_local_goal(np.stack([np.zeros(3), g]), distance) for g in goals])
+
+
 def _synthesize_chunk(job: tuple) -> list[tuple]:
     plans, centers, semi_axes, ground, indices, config_dict, seed = job
     from lflh_drake.runs import limit_torch_threads
@@ -367,9 +414,7 @@ def synthesize_depth_training_set(
         ellipsoids[row, : len(e)] = e[:_MAX_OBSTACLES]
     dropped = sum(s.dropped for _, s in results)
     chosen = plans[plan_index]
-    goals = np.stack(
-        [quadrotor_local_goal(p[:, :3], config.planner.local_goal_distance) for p in plans]
-    )
+    goals = local_goals(dataset, config)[:count]
     omegas = np.stack(
         [
             plan_angular_velocity(
