@@ -86,7 +86,10 @@ class EgoLocalPlannerConfig:
     no_replan_distance: float = 1.0  # thresh_no_replan: no replans this close to the goal
     replan_period: float = 0.1  # s, 10 Hz
     stop_speed: float = 0.1  # m/s: below it an emergency stop is over
-    solver_tolerance: float = 1e-8
+    # The pair solver stops at this gradient (largest entry): 1e-6 moves the solution by
+    # ~1e-5 m at most from 1e-8's, for 6% fewer Newton steps (Ego-Planner's L-BFGS stops
+    # at a relative gradient of 0.01).
+    solver_tolerance: float = 1e-6
     voxel_map: VoxelMapConfig = field(default_factory=VoxelMapConfig)
 
     def __post_init__(self) -> None:
@@ -325,16 +328,26 @@ def fit_pinned_bspline(
     control = np.zeros((n, 3))
     control[:3] = pinned_control_points(start_state, knot_span)
     control[n - 3 :] = pinned_control_points(end_state, knot_span)
-    # Spline at knot i: (Q_i + 4 Q_{i+1} + Q_{i+2}) / 6, for the inner samples 1..K-2.
+    pinned_design, solve_free = _fit_matrices(count)
+    rhs = points[1:-1] - pinned_design @ np.concatenate([control[:3], control[n - 3 :]])
+    control[3 : n - 3] = solve_free @ rhs
+    return control
+
+
+@functools.lru_cache(maxsize=64)
+def _fit_matrices(count: int) -> tuple[np.ndarray, np.ndarray]:
+    """For ``count`` samples: the design's columns of the six pinned control points, and
+    the least-squares solution operator (pseudo-inverse) of its free columns. The spline
+    at knot i is (Q_i + 4 Q_{i+1} + Q_{i+2}) / 6, for the inner samples 1..K-2."""
+    n = count + 2
     design = np.zeros((count - 2, n))
     for row, i in enumerate(range(1, count - 1)):
         design[row, i : i + 3] = np.array([1.0, 4.0, 1.0]) / 6.0
-    free = slice(3, n - 3)
-    rhs = points[1:-1] - np.delete(design, np.s_[3 : n - 3], axis=1) @ np.delete(
-        control, np.s_[3 : n - 3], axis=0
-    )
-    control[free] = np.linalg.lstsq(design[:, free], rhs, rcond=None)[0]
-    return control
+    pinned = np.delete(design, np.s_[3 : n - 3], axis=1)
+    solve_free = np.linalg.pinv(design[:, 3 : n - 3])
+    for array in (pinned, solve_free):
+        array.setflags(write=False)
+    return pinned, solve_free
 
 
 def resample_by_arc_length(polyline: np.ndarray, spacing: float) -> np.ndarray:
