@@ -878,10 +878,12 @@ class EgoPairSolver:
     are given, as in Ego-Planner's optimiser. With the pairs fixed every term is convex and
     C2, and Js is positive definite on the free points, so there is one minimum; Newton's
     method with the exact Hessian and a backtracking (Armijo) line search reaches it in a
-    few steps, until the gradient's largest entry is below ``config.tolerance``. The
-    Newton steps run in numpy on one CasADi Function of the cost, gradient and Hessian
-    (~0.05 ms a step for 20 free points, where CasADi's ``sqpmethod`` with ``qrqp`` spent
-    ~0.3 ms on its QP and bookkeeping for the same step). The knot span and lc are
+    few steps, until the gradient's largest entry is below ``config.tolerance``. One
+    CasADi Function gives the cost, gradient and Newton step (sparse LDL^T of the banded
+    Hessian) and the line search runs in numpy: ~0.1 ms a step for 20 free points, where
+    CasADi's ``sqpmethod`` with ``qrqp`` spent ~0.3 ms on its QP and bookkeeping for the
+    same step. A Hessian that is numerically not positive definite (no descent) falls
+    back to a dense solve with a shifted Hessian. The knot span and lc are
     parameters (time re-allocation stretches the knots, a colliding result doubles lc),
     so one CasADi Function per number of control points n serves every solve; they are
     built on first use (~40 ms) and cached for the process.
@@ -942,8 +944,15 @@ class EgoPairSolver:
         )
         parameters = ca.vertcat(pins, knot_span, collision_weight, *bases, *directions, *masks)
         hessian, gradient = ca.hessian(cost, x)
+        derivatives = ca.Function("ego_pairs_fgh", [x, parameters], [cost, gradient, hessian])
+        # The Newton step by CasADi's sparse LDL^T (the Hessian is banded: ~1/10 of it is
+        # non-zero), inside one call: ~2 x cheaper than numpy's dense solve of it.
+        x_mx, p_mx = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", parameters.shape[0])
+        f_mx, g_mx, h_mx = derivatives(x_mx, p_mx)
         newton = ca.Function(
-            "ego_pairs_newton", [x, parameters], [cost, gradient, ca.densify(hessian)]
+            "ego_pairs_newton",
+            [x_mx, p_mx],
+            [f_mx, g_mx, -ca.solve(h_mx, g_mx, "ldl"), ca.densify(h_mx)],
         )
         evaluate = ca.Function("ego_pairs_evaluate", [x, parameters], [cost, gradient])
         return newton, evaluate
@@ -1068,18 +1077,22 @@ class EgoPairSolver:
         search unconverged at the last good iterate.
         """
         tolerance = self._config.tolerance
-        cost, gradient, hessian = buffers.newton(x, parameters)
+        cost, gradient, step, hessian = buffers.newton(x, parameters)
         if not np.isfinite(cost):
             raise RuntimeError("the pair cost is not finite at the warm start")
         for iteration in range(self._config.max_iterations):
             if np.abs(gradient).max() <= tolerance:
                 return x, cost, True, iteration
-            step = self._newton_step(hessian, gradient)
             slope = float(gradient @ step)
-            if not slope < 0.0:
-                return x, cost, False, iteration
+            if not slope < 0.0:  # not a descent direction (or not finite): H is not PD
+                step = self._newton_step(hessian, gradient)
+                slope = float(gradient @ step)
+                if not slope < 0.0:
+                    return x, cost, False, iteration
             trial = x + step
-            trial_cost, trial_gradient, trial_hessian = buffers.newton(trial, parameters)
+            trial_cost, trial_gradient, trial_step, trial_hessian = buffers.newton(
+                trial, parameters
+            )
             negligible = -slope < 1e-13 * (1.0 + abs(cost))
             if not (trial_cost <= cost + self._ARMIJO * slope or negligible):
                 t = 0.5
@@ -1091,17 +1104,21 @@ class EgoPairSolver:
                     t *= 0.5
                 else:
                     return x, cost, False, iteration
-                trial_cost, trial_gradient, trial_hessian = buffers.newton(trial, parameters)
+                trial_cost, trial_gradient, trial_step, trial_hessian = buffers.newton(
+                    trial, parameters
+                )
             if not (np.isfinite(trial_cost) and np.all(np.isfinite(trial_gradient))):
                 return x, cost, False, iteration
-            x, cost, gradient, hessian = trial, trial_cost, trial_gradient, trial_hessian
+            x, cost, gradient = trial, trial_cost, trial_gradient
+            step, hessian = trial_step, trial_hessian
         converged = bool(np.abs(gradient).max() <= tolerance)
         return x, cost, converged, self._config.max_iterations
 
     @staticmethod
     def _newton_step(hessian: np.ndarray, gradient: np.ndarray) -> np.ndarray:
-        """-H^-1 g; where that is no descent direction (H not numerically positive
-        definite), H shifted by a growing multiple of the identity."""
+        """The fallback step: -H^-1 g by a dense solve, or where that is no descent
+        direction (H not numerically positive definite), with H shifted by a growing
+        multiple of the identity."""
         try:
             step = np.linalg.solve(hessian, -gradient)
             if gradient @ step < 0.0:
@@ -1123,8 +1140,8 @@ class EgoPairSolver:
 
 class _NewtonBuffers:
     """The pair solver's Functions evaluated on numpy memory (CasADi's ``buffer``): no
-    conversion of arguments and results, ~60 us a Newton evaluation where a plain call
-    spends ~200 us converting ~500 parameters and a dense Hessian."""
+    conversion of arguments and results, where a plain call spent ~200 us converting
+    ~500 parameters and a dense Hessian."""
 
     def __init__(self, newton: ca.Function, evaluate: ca.Function) -> None:
         size = newton.size1_in(0)
@@ -1132,6 +1149,7 @@ class _NewtonBuffers:
         self._p = np.zeros(newton.size1_in(1))
         self._f = np.zeros(1)
         self._g = np.zeros(size)
+        self._step = np.zeros(size)
         self._h = np.zeros((size, size))
         self._newton_buffer, self._newton_eval = newton.buffer()
         self._cost_buffer, self._cost_eval = evaluate.buffer()
@@ -1141,14 +1159,17 @@ class _NewtonBuffers:
             buffer.set_arg(1, memoryview(self._p))
             buffer.set_res(0, memoryview(self._f))
         self._newton_buffer.set_res(1, memoryview(self._g))
-        self._newton_buffer.set_res(2, memoryview(self._h))
+        self._newton_buffer.set_res(2, memoryview(self._step))
+        self._newton_buffer.set_res(3, memoryview(self._h))
         self._cost_buffer.set_res(1, memoryview(self._scratch))
 
-    def newton(self, x: np.ndarray, parameters: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """Cost, gradient (copies) and Hessian (symmetric, a copy) at x."""
+    def newton(
+        self, x: np.ndarray, parameters: np.ndarray
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+        """Cost, gradient, Newton step -H^-1 g and Hessian (dense) at x (copies)."""
         self._x[:], self._p[:] = x, parameters
         self._newton_eval()
-        return float(self._f[0]), self._g.copy(), self._h.copy()
+        return float(self._f[0]), self._g.copy(), self._step.copy(), self._h.copy()
 
     def cost(self, x: np.ndarray, parameters: np.ndarray) -> float:
         self._x[:], self._p[:] = x, parameters
