@@ -18,8 +18,9 @@ notes sec. 3). Here, every 10 Hz planning step:
    this way cannot turn in place), toward the goal's side first, each arc checked like
    a plan, until f_theta's plan on the new image is clear. When neither side's arc is
    clear, the body backs off on an arc behind it (``BACK``: out of the camera's view, so
-   checked against the remembered images only), and if that is not clear either, it
-   hovers (``HOLD``) until something is.
+   checked against the points without the view requirement; behind, only remembered
+   points can be), and if that is not clear either, it hovers (``HOLD``) until
+   something is.
 
 The check tests the body against the current image and the points of earlier images
 that are now out of view, within 2 m of the body (:func:`remember`): the camera sees
@@ -63,7 +64,7 @@ class FlightBranch(IntEnum):
     NETWORK = 0  # f_theta's plan, checked clear over the horizon
     STOP = 1  # braking to rest: f_theta's plan was predicted to collide within the horizon
     TURN = 2  # a small checked arc that turns the camera, until f_theta's plan clears
-    BACK = 3  # no arc was clear: backing off on an arc behind, checked against memory only
+    BACK = 3  # no arc was clear: backing off on an arc behind (checked against memory)
     HOLD = 4  # nothing was clear: hovering in place
 
     @property
