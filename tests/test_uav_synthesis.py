@@ -192,7 +192,7 @@ def test_synthesize_command_writes_the_documented_training_set(tiny_inputs, caps
         assert sphere_clearance(plan, Obstacles3D([], [], solids)).min() >= 0.6 - 1e-5
 
 
-def test_plans_of_the_jackal_are_refused(tiny_inputs, tmp_path, capsys):
+def test_jackal_plans_and_hallucinators_are_refused(tiny_inputs, tmp_path, capsys):
     from lflh_drake.datasets import PlanDataset, save_plans
 
     jackal = tmp_path / "jackal.npz"
@@ -202,3 +202,13 @@ def test_plans_of_the_jackal_are_refused(tiny_inputs, tmp_path, capsys):
     argv += [str(tiny_inputs / "hallucinator.pt"), "--out", str(tmp_path / "x"), "--quiet"]
     assert main(argv) == 2
     assert "quadrotor plans file" in capsys.readouterr().err
+
+    from lflh_drake.ego_planner import EgoPlannerConfig
+    from lflh_drake.hallucination.model import HallucinationConfig, HallucinationEncoder
+    from lflh_drake.hallucination.training import save_hallucinator
+
+    flat = tmp_path / "jackal_hallucinator.pt"
+    save_hallucinator(flat, HallucinationEncoder(HallucinationConfig()), EgoPlannerConfig(), {})
+    argv = ["uav", "synthesize", "--plans", str(tiny_inputs / "plans.npz"), "--hallucinator"]
+    assert main([*argv, str(flat), "--out", str(tmp_path / "y"), "--quiet"]) == 2
+    assert "a 2D hallucinator; lflh uav synthesize needs a 3D" in capsys.readouterr().err
