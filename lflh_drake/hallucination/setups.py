@@ -65,14 +65,36 @@ QUADROTOR_MODEL = HallucinationConfig(
     size_prior_variance=0.2,
     # Surfaces of prior-sized obstacles just outside the clearance: 0.6 + 0.6 + 0.15 m.
     initial_lateral_offset=1.35,
+    # The size prior's variance (0.2 m^2, a standard deviation of 0.45 m around 0.6 m)
+    # makes sampled sizes vary widely; without the anchoring their surfaces came and went
+    # from the plan, and the re-plans among samples were much worse than among the mean set
+    # (below).
+    surface_anchored=True,
+    # Velocity errors weigh 4 x in the reconstruction: measured below, the cross-track
+    # ratio fell from 0.39 (weight 1) to 0.26, while 0.25 raised it to 0.52.
+    velocity_weight=4.0,
 )
 # The decoder's safety distance is wider than c for the reason given above
-# HALLUCINATION_DECODER. One thread: the quadrotor's training leaves the second core to
-# others.
+# HALLUCINATION_DECODER. Measured on the held-out end (240 plans) of the 20-minute
+# `--policy ego` flight (seed 0), one obstacle set sampled per plan; 16-20 epochs:
+#
+#   decoder clearance, model           recon / no-obstacle   cross-track ratio   valid
+#   1.2                                       0.59                 0.42           0.97
+#   1.5                                       0.53                 0.46           1.00
+#   1.5, surface-anchored sizes               0.51                 0.39           0.93
+#   2.0, surface-anchored sizes               0.58                 0.50           0.97
+#   1.5, surface-anchored, velocity weight 0.25   0.64             0.52           0.95
+#   1.5, surface-anchored, velocity weight 2      0.47             0.36           0.97
+#   1.5, surface-anchored, velocity weight 4      0.41             0.26           0.98
+#   1.5, surface-anchored, velocity weight 8      0.42             0.31           0.97
+#
+# (without the anchoring, the mean set of the 1.5 model gave a cross-track ratio of 0.37
+# against 0.46 for the sampled sets; with it, 0.37 and 0.39). One thread: the quadrotor's
+# training leaves the second core to others.
 QUADROTOR_DECODER = EgoPlannerConfig(
     dim=3,
     num_obstacles=15,
-    clearance=1.2,
+    clearance=1.5,
     max_velocity=2.0,
     max_acceleration=3.0,
     feasibility_norm="axis",
