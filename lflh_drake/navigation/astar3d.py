@@ -8,6 +8,7 @@ stops its search after 0.2 s; a cap on expanded nodes bounds the cost here witho
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import math
@@ -81,11 +82,7 @@ def _search(
     # of a byte test and a set lookup; the copy costs ~40 us for Ego-Planner's window).
     closed = bytearray(grid)
     gx, gy, gz = (int(c) for c in goal)
-    neighbours = [
-        (dx * sy + dy * sz + dz, dx, dy, dz, math.sqrt(dx * dx + dy * dy + dz * dz))
-        for dx, dy, dz in itertools.product((-1, 0, 1), repeat=3)
-        if (dx, dy, dz) != (0, 0, 0)
-    ]
+    neighbours = _neighbours(sy, sz)
     cost = {start_flat: 0.0}
     parent = {start_flat: -1}
     sx0, sy0, sz0 = (int(c) for c in start)
@@ -124,6 +121,16 @@ def _search(
                 h = _W3 * a + _W2 * (b - a) + _TIE_BREAKER * (c - b)
                 push(heap, (tentative + h, tentative, neighbour))
     return None
+
+
+@functools.lru_cache(maxsize=8)
+def _neighbours(sy: int, sz: int) -> tuple[tuple[int, int, int, int, float], ...]:
+    """(flat offset, dx, dy, dz, step length) of the 26 neighbours, for strides sy, sz."""
+    return tuple(
+        (dx * sy + dy * sz + dz, dx, dy, dz, math.sqrt(dx * dx + dy * dy + dz * dz))
+        for dx, dy, dz in itertools.product((-1, 0, 1), repeat=3)
+        if (dx, dy, dz) != (0, 0, 0)
+    )
 
 
 def _unwind(parent: dict[int, int], node: int, sy: int, sz: int) -> np.ndarray:

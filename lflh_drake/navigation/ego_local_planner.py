@@ -436,6 +436,50 @@ def first_collision(
     return None if hit.size == 0 else float(times[hit[0]])
 
 
+def _surface_pairs(
+    voxel_map: VoxelMap, control: np.ndarray, indices: list[int], path: np.ndarray
+) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Ego-Planner's {p, v} pair of each control point Q_j (j in ``indices``) from an A*
+    path (L, 3) around its obstacle: v is the unit direction from Q_j to the nearest point
+    where the plane through Q_j normal to the polygon (Q_{j+1} - Q_{j-1}) cuts the path, p
+    the first inflated voxel met walking from there back toward Q_j (the obstacle's
+    surface), or Q_j itself if there is none. Control points whose plane misses the path
+    get none. All control points at once (one map query for all their samples)."""
+    j = np.asarray(indices)
+    points = control[j]  # (J, 3)
+    tangent = control[j + 1] - control[j - 1]
+    side = np.einsum("jld,jd->jl", path[None, :, :] - points[:, None, :], tangent)
+    before, after = side[:, :-1], side[:, 1:]
+    crossing = (before * after <= 0.0) & ((before != 0.0) | (after != 0.0))
+    # Where the path does not cross, weight is not finite: masked out by ``crossing``.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        weight = before / (before - after)
+        candidates = path[None, :-1] + weight[..., None] * (path[None, 1:] - path[None, :-1])
+        to_candidates = np.linalg.norm(candidates - points[:, None], axis=2)
+        nearest = np.argmin(np.where(crossing, to_candidates, np.inf), axis=1)
+        offset = candidates[np.arange(len(j)), nearest] - points
+        length = np.linalg.norm(offset, axis=1)
+    valid = crossing.any(axis=1) & (length >= 1e-5)
+    if not valid.any():
+        return {}
+    j, points, offset, length = j[valid], points[valid], offset[valid], length[valid]
+    # From the path back toward Q_j every resolution (np.arange(length, -1e-12, -res)).
+    res = voxel_map.resolution
+    counts = np.ceil((length + 1e-12) / res).astype(np.int64)
+    a = length[:, None] - res * np.arange(counts.max())[None, :]
+    inside = np.arange(counts.max())[None, :] < counts[:, None]
+    samples = points[:, None, :] + (a / length[:, None])[..., None] * offset[:, None, :]
+    occupied = np.zeros(a.shape, dtype=bool)
+    occupied[inside] = voxel_map.is_occupied(samples[inside])
+    hit = occupied.any(axis=1)
+    first = np.argmax(occupied, axis=1)
+    rows = np.arange(len(j))
+    base = np.where(hit, np.minimum(a[rows, first] + res, length), a[rows, counts - 1])
+    surface = points + (base / length)[:, None] * offset
+    direction = offset / length[:, None]
+    return {int(k): (surface[i], direction[i]) for i, k in enumerate(j)}
+
+
 # -- the planner -------------------------------------------------------------------------
 
 
@@ -657,33 +701,7 @@ class EgoLocalPlanner:
         indices = [j for j in range(in_id + 1, out_id) if 3 <= j <= n - 4]
         if not indices:  # an obstacle between two control points: push both
             indices = [j for j in (in_id, out_id) if 3 <= j <= n - 4]
-        got = {}
-        res = voxel_map.resolution
-        for j in indices:
-            tangent = control[j + 1] - control[j - 1]
-            side = (path - control[j]) @ tangent
-            crossings = np.flatnonzero(
-                (side[:-1] * side[1:] <= 0.0) & ((side[:-1] != 0.0) | (side[1:] != 0.0))
-            )
-            if crossings.size == 0:
-                continue
-            k0 = crossings
-            weight = side[k0] / (side[k0] - side[k0 + 1])
-            candidates = path[k0] + weight[:, None] * (path[k0 + 1] - path[k0])
-            intersection = candidates[np.argmin(np.linalg.norm(candidates - control[j], axis=1))]
-            offset = intersection - control[j]
-            length = float(np.linalg.norm(offset))
-            if length < 1e-5:
-                continue
-            # From the A* path back toward Q_j: the first inflated voxel is the surface.
-            a = np.arange(length, -1e-12, -res)
-            samples = control[j] + (a / length)[:, None] * offset
-            occupied = np.flatnonzero(voxel_map.is_occupied(samples))
-            if occupied.size:
-                base_a = min(a[occupied[0]] + res, length)
-            else:
-                base_a = a[-1]
-            got[j] = (control[j] + base_a / length * offset, offset / length)
+        got = _surface_pairs(voxel_map, control, indices, path)
         if not got:
             return True
         for j, (point, direction) in got.items():
