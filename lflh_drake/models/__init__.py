@@ -2,8 +2,9 @@
 
 Each model file ``<kind>-<name>.pt`` sits beside its model card ``<kind>-<name>.json``
 (:mod:`lflh_drake.models.cards`), which records the command and data that produced it.
-``--hallucinator jackal-2.0`` resolves here. The folder is this package's unless the
-environment variable ``LFLH_MODELS_DIR`` names another (tests ship into a temporary one).
+``--hallucinator jackal-2.0`` (or ``quadrotor-2.0``) resolves here. The folder is this
+package's unless the environment variable ``LFLH_MODELS_DIR`` names another (tests ship
+into a temporary one).
 """
 
 from __future__ import annotations
