@@ -291,33 +291,3 @@ def test_out_of_a_cup_the_fsm_follows_the_astar_path():
     assert not voxel_map.is_occupied(samples).any()
     np.testing.assert_allclose(samples[-1], goal, atol=1e-9)
     assert samples[:, 2].max() > 1.8  # over the wall
-
-
-def test_the_astar_guided_try_waits_while_the_flown_trajectory_is_clear(monkeypatch):
-    # Every plan fails: on a clear trajectory the first failing tick keeps it without the
-    # (costly) A*-guided try, the next one tries it; a colliding trajectory tries it at once.
-    planner = EgoLocalPlanner(CONFIG)
-    tries = []
-
-    def failing_plan(voxel_map, start_state, target, target_velocity, time, **options):
-        tries.append((time, "guide" if options.get("guide") is not None else "other"))
-        return LocalPlan(np.repeat(start_state[:1], 7, axis=0), 0.1, time, False, "collides")
-
-    monkeypatch.setattr(planner, "plan", failing_plan)
-    # The goal (the local target) inside the map's window, so that A* can reach it.
-    position, goal = np.array([0.0, 0.0, 1.2]), np.array([6.5, 0.0, 1.2])
-    fsm = EgoReplanFsm.create(planner, position)
-    fsm.set_goal(goal, position)
-    control = np.linspace([0.0, 0.0, 1.2], [6.0, 0.0, 1.2], 20)
-    fsm.trajectory, fsm.mode = LocalPlan(control, 0.24, 0.0, True), PlannerMode.FLYING
-    for t in (0.1, 0.2):
-        fsm.replan(t, fsm.trajectory.sample([t])[0], fsm.trajectory.sample([t], 1)[0])
-    assert [kind for time, kind in tries if time == 0.1] == ["other"] * 3
-    assert [kind for time, kind in tries if time == 0.2] == ["other"] * 3 + ["guide"]
-    assert fsm.mode == PlannerMode.FLYING and fsm.num_failures == 7
-    # Fresh start on a trajectory that runs into a pillar: the guide right away.
-    tries.clear()
-    fsm.consecutive_failures = 0
-    fsm.map.mark_occupied(box_points((3.0, -0.3, 0.0), (3.2, 0.3, 2.8)))
-    fsm.replan(0.3, fsm.trajectory.sample([0.3])[0], fsm.trajectory.sample([0.3], 1)[0])
-    assert [kind for _, kind in tries] == ["other"] * 3 + ["guide"]

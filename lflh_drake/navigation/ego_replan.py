@@ -9,8 +9,7 @@ One :class:`EgoReplanFsm` flies one goal at a time on its own perception:
 - :meth:`~EgoReplanFsm.replan` (10 Hz): a new plan from the current trajectory's state
   toward the local target (Ego-Planner's planFromCurrentTraj: from the trajectory, then a
   fresh quintic, then a quintic through a random detour; then, our addition, the A* path
-  to the local target as the initial guess, where flying on is no option: the trajectory
-  collides or is nearly over, or the last tick failed too), or, for a new goal and after
+  to the local target as the initial guess), or, for a new goal and after
   an emergency stop once the body is slower than ``stop_speed``, from the odometry.
   A failed replan keeps the current trajectory (unless it collides within
   ``emergency_time``); a breakdown inside the solver is a logged emergency stop, never an
@@ -25,7 +24,6 @@ from __future__ import annotations
 
 import logging
 import time as _time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -204,7 +202,6 @@ class EgoReplanFsm:
         start_state: np.ndarray,
         previous: LocalPlan | None,
         random_detours: int,
-        guide_needed: Callable[[], bool] | None = None,
     ) -> str:
         """Ego-Planner's sequence of tries; installs the first plan that succeeds.
 
@@ -212,7 +209,6 @@ class EgoReplanFsm:
         quintics through random detours, and last (not Ego-Planner's) the A* path to the
         local target as the initial guess: from close in front of an obstacle, or out of
         a pocket of the inflated map, a quintic's pairs cannot bend the curve enough.
-        The last is skipped when ``guide_needed`` (asked only then) says False.
         Returns "ok", "failed" (keep flying the current trajectory unless it collides
         soon), or "solver error" when a try broke down inside the solver (stop).
         """
@@ -228,8 +224,6 @@ class EgoReplanFsm:
         outcome = "failed"
         for options in tries:
             if "guide" in options:
-                if guide_needed is not None and not guide_needed():
-                    continue
                 options["guide"] = astar_path(
                     self.map, start_state[0], target, self.config.astar_max_expansions
                 )
@@ -274,21 +268,7 @@ class EgoReplanFsm:
         plan = self.trajectory
         start_state = plan.state(time)
         usable = time < plan.end_time - plan.knot_span
-
-        def guide_needed() -> bool:
-            # The A*-guided try (ours; it costs ~0.1 s, a fifth of all planning) only
-            # where flying on is no option: the trajectory collides or is nearly over, or
-            # the last tick failed too. Otherwise, as in Ego-Planner's FSM, a failed
-            # replan keeps the collision-free trajectory and the next tick tries again.
-            return (
-                not usable
-                or self.consecutive_failures > 0
-                or (self.collision_time(time) is not None)
-            )
-
-        return self._attempt(
-            time, start_state, plan if usable else None, random_detours=1, guide_needed=guide_needed
-        )
+        return self._attempt(time, start_state, plan if usable else None, random_detours=1)
 
     def _replan_from_odometry(
         self, time: float, position: np.ndarray, velocity: np.ndarray
