@@ -170,7 +170,7 @@ def main() -> None:
         print(f"{name:<44}{1e3 * seconds_per_call:>8.2f}")
     astar_mean = astar_time / max(astar_calls, 1)
     print(f"{'A* around a colliding segment (mean)':<44}{1e3 * astar_mean:>8.2f}")
-    print(f"{'pair solve, sqpmethod + qrqp (mean)':<44}{1e3 * solve_time / max(solves, 1):>8.2f}")
+    print(f"{'pair solve, Newton (mean)':<44}{1e3 * solve_time / max(solves, 1):>8.2f}")
     print(f"{'replanning step (mean)':<44}{1e3 * times.replan / max(times.replans, 1):>8.2f}")
     print(f"{'CasADi build per n, once (mean)':<44}{1e3 * result['build']:>8.2f}")
     print(
