@@ -33,11 +33,18 @@ from lflh_drake.models.cards import (
     invocation_command,
     read_model_card,
 )
+from lflh_drake.planner.depth_planner import is_depth_planner_file, load_depth_planner
 from lflh_drake.planner.model import load_planner
 from lflh_drake.planner.training import PlannerTrainingConfig, train_planner
 from lflh_drake.synthesis import SynthesisConfig
 
-LOADERS = {"planner": load_planner, "hallucinator": load_hallucinator}
+
+def _load_any_planner(path):
+    """The quadrotor's depth planner or the Jackal's LiDAR planner, by the file's format."""
+    return load_depth_planner(path) if is_depth_planner_file(path) else load_planner(path)
+
+
+LOADERS = {"planner": _load_any_planner, "hallucinator": load_hallucinator}
 
 
 def _sha256(path):
