@@ -13,7 +13,7 @@ machine. Rows:
   training step of a 128-sample batch on one thread and on all (training uses one: on a
   busy shared machine two threads were several times slower).
 
-Usage: ``python benchmarks/bench_uav_synthesis.py --hallucinator H [--plans P]
+Usage: ``python benchmarks/bench_uav_synthesis.py --hallucinator quadrotor-2.0 [--plans P]
 [--count 300] [--workers 2]``. Without ``--hallucinator`` an untrained 3D g_psi is used,
 whose sets mostly fall within c of their plans (dropped early: synthesis looks cheaper).
 """
@@ -32,6 +32,7 @@ import torch
 from lflh_drake.datasets import load_quadrotor_plans
 from lflh_drake.depth_rendering import render_depth
 from lflh_drake.geometry3d import Obstacles3D
+from lflh_drake.models import resolve_model
 from lflh_drake.planner.depth_planner import DepthPlanner, depth_network_input
 from lflh_drake.uav.synthesis import (
     UavSynthesisConfig,
@@ -99,7 +100,11 @@ def main() -> None:
         print(f"  {name:45s} {1e3 * _best(function, 50):7.2f} ms")
 
     with tempfile.TemporaryDirectory() as folder:
-        hallucinator = args.hallucinator or _untrained_hallucinator(Path(folder))
+        hallucinator = (
+            resolve_model(args.hallucinator, "hallucinator")
+            if args.hallucinator
+            else _untrained_hallucinator(Path(folder))
+        )
         count = min(args.count, len(dataset))
         start = time.perf_counter()
         out = synthesize_depth_training_set(
