@@ -13,7 +13,9 @@ trajectory). The depth image is rendered by the camera's own ray caster
 (:func:`lflh_drake.depth_rendering.render_depth`) from p's first pose: the body's z axis
 is the thrust direction a(0) + g, its heading P's x axis (the body's recorded yaw, which
 the controller turns toward the velocity), and the camera sits on the body as
-``DepthCameraConfig`` says.
+``DepthCameraConfig`` says. The stage has no dynamics, so there is no diagram: it calls
+the ray caster that the ``DepthCamera`` system evaluates directly, on batches of plans
+spread over spawned processes.
 
 Images are rendered at the planner's camera preset (160 x 120 by default: ~1 ms each,
 where 640 x 480 costs ~15x more) and stored after :func:`~lflh_drake.planner.depth_planner
