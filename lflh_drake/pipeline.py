@@ -9,6 +9,9 @@ sub-folder of DIR (so any stage can be inspected or re-run by hand):
     4 train        DIR/planner.pt
     5 evaluate     DIR/evaluation/{results.csv, summary.json}
 
+``lflh pipeline --robot quadrotor --out DIR`` does the same for the quadrotor
+(:mod:`lflh_drake.uav.pipeline`).
+
 ``lflh compare`` evaluates the shipped LfLH planner against DWA on a few BARN worlds and
 prints a table: the README's main job.
 """
@@ -26,6 +29,10 @@ from lflh_drake.evaluation import (
 )
 from lflh_drake.robots import FOOTPRINTS
 from lflh_drake.synthesis import add_synthesis_arguments
+from lflh_drake.uav.pipeline import add_quadrotor_pipeline_arguments
+
+
+JACKAL_DEFAULTS = {"minutes": 10.0, "hallucination_epochs": 60, "planner_epochs": 30}
 
 
 def _stage(number: int, name: str, started: float) -> None:
@@ -33,6 +40,15 @@ def _stage(number: int, name: str, started: float) -> None:
 
 
 def run_pipeline(args: argparse.Namespace) -> int:
+    if args.robot == "quadrotor":
+        from lflh_drake.uav.pipeline import run_quadrotor_pipeline
+
+        return run_quadrotor_pipeline(args)
+    if args.max_speed is None:
+        raise ValueError("--robot jackal needs --max-speed {0.4,1.0,2.0}")
+    for key, default in JACKAL_DEFAULTS.items():
+        if getattr(args, key) is None:
+            setattr(args, key, default)
     from lflh_drake.datasets import save_plans
     from lflh_drake.diagrams.hallucination_synthesis import synthesize_training_set
     from lflh_drake.diagrams.open_space_collection import CollectionSettings, run_collection
@@ -182,11 +198,21 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     pipeline = verbs.add_parser(
         "pipeline", help="collect -> hallucinate -> synthesize -> train -> evaluate"
     )
-    pipeline.add_argument("--max-speed", required=True, choices=["0.4", "1.0", "2.0"])
+    pipeline.add_argument(
+        "--robot",
+        choices=("jackal", "quadrotor"),
+        default="jackal",
+        help="jackal: LiDAR, BARN worlds; quadrotor: depth camera, forests (Table III)",
+    )
+    pipeline.add_argument(
+        "--max-speed", choices=["0.4", "1.0", "2.0"], help="the Jackal's preset (required)"
+    )
     pipeline.add_argument("--out", required=True)
-    pipeline.add_argument("--minutes", type=float, default=10.0)
-    pipeline.add_argument("--hallucination-epochs", type=int, default=60)
-    pipeline.add_argument("--planner-epochs", type=int, default=30)
+    pipeline.add_argument(
+        "--minutes", type=float, default=None, help="simulated minutes (10; quadrotor 20)"
+    )
+    pipeline.add_argument("--hallucination-epochs", type=int, help="60; quadrotor 30")
+    pipeline.add_argument("--planner-epochs", type=int, help="30; quadrotor 20")
     pipeline.add_argument("--indices", default="0:300:10", help="worlds to evaluate")
     pipeline.add_argument(
         "--worlds", default="barn", help="'barn', 'tuning' or a world set .npz to evaluate on"
@@ -197,6 +223,7 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     pipeline.add_argument("--workers", type=int, default=2)
     pipeline.add_argument("--seed", type=int, default=0)
     pipeline.add_argument("--quiet", action="store_true")
+    add_quadrotor_pipeline_arguments(pipeline)
     pipeline.set_defaults(func=run_pipeline)
 
     compare = verbs.add_parser("compare", help="shipped LfLH planner vs DWA on BARN worlds")

@@ -22,3 +22,34 @@ def test_pipeline_writes_every_stage(tmp_path, capsys):
     printed = capsys.readouterr().out
     for stage in ("[1/5]", "[2/5]", "[3/5]", "[4/5]", "[5/5]", "BARN score"):
         assert stage in printed
+
+
+def test_quadrotor_pipeline_writes_every_stage(tmp_path, capsys):
+    out = tmp_path / "uav"
+    args = ["pipeline", "--robot", "quadrotor", "--out", str(out), "--policy", "random"]
+    args += ["--minutes", "0.2", "--hallucination-epochs", "1", "--planner-epochs", "1"]
+    args += ["--trials", "1", "--max-minutes", "0.05", "--workers", "1", "--quiet"]
+    assert main(args) == 0
+    plans = np.load(out / "plans" / "plans.npz")["plans"]
+    assert plans.shape[1:] == (500, 9)
+    card = json.loads((out / "hallucination" / "hallucinator.json").read_text())
+    assert "--robot quadrotor" in card["command"]
+    training_set = np.load(out / "training_set" / "training_set.npz")
+    assert training_set["depth"].shape[1:] == (60, 80) and len(training_set["depth"]) > 0
+    assert (out / "planner.pt").is_file()
+    summary = json.loads((out / "evaluation" / "summary.json").read_text())
+    assert summary["trials"] == 1
+    printed = capsys.readouterr().out
+    for stage in ("[1/5]", "[2/5]", "[3/5]", "[4/5]", "[5/5]", "trials:"):
+        assert stage in printed
+
+
+def test_pipeline_refuses_a_jackal_run_without_its_speed_preset(capsys):
+    assert main(["pipeline", "--out", "unused"]) == 2
+    assert "--max-speed" in capsys.readouterr().err
+
+
+def test_quadrotor_pipeline_refuses_another_speed(capsys):
+    args = ["pipeline", "--robot", "quadrotor", "--max-speed", "1.0", "--out", "unused"]
+    assert main(args) == 2
+    assert "2.0 m/s" in capsys.readouterr().err
