@@ -31,7 +31,6 @@ from lflh_drake.robots import FOOTPRINTS
 from lflh_drake.synthesis import add_synthesis_arguments
 from lflh_drake.uav.pipeline import add_quadrotor_pipeline_arguments
 
-
 JACKAL_DEFAULTS = {"minutes": 10.0, "hallucination_epochs": 60, "planner_epochs": 30}
 
 
