@@ -38,7 +38,21 @@ def _stage(number: int, name: str, started: float) -> None:
     print(f"[{number}/5] {name} ({time.perf_counter() - started:.0f} s elapsed)", flush=True)
 
 
+def _refuse_other_robots_options(args: argparse.Namespace) -> None:
+    """A flag of the other robot's pipeline, given, would be silently ignored: refuse it."""
+    for robot, actions in args.robot_only_options.items():
+        if robot == args.robot:
+            continue
+        for action in actions:
+            if getattr(args, action.dest) != action.default:
+                raise ValueError(
+                    f"{action.option_strings[0]} is an option of --robot {robot}, "
+                    f"not of --robot {args.robot}"
+                )
+
+
 def run_pipeline(args: argparse.Namespace) -> int:
+    _refuse_other_robots_options(args)
     if args.robot == "quadrotor":
         from lflh_drake.uav.pipeline import run_quadrotor_pipeline
 
@@ -212,6 +226,10 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     )
     pipeline.add_argument("--hallucination-epochs", type=int, help="60; quadrotor 30")
     pipeline.add_argument("--planner-epochs", type=int, help="30; quadrotor 20")
+    pipeline.add_argument("--workers", type=int, default=2)
+    pipeline.add_argument("--seed", type=int, default=0)
+    pipeline.add_argument("--quiet", action="store_true")
+    first = len(pipeline._actions)
     pipeline.add_argument("--indices", default="0:300:10", help="worlds to evaluate")
     pipeline.add_argument(
         "--worlds", default="barn", help="'barn', 'tuning' or a world set .npz to evaluate on"
@@ -219,11 +237,14 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     add_deployment_arguments(pipeline)
     add_realism_arguments(pipeline)
     add_synthesis_arguments(pipeline)
-    pipeline.add_argument("--workers", type=int, default=2)
-    pipeline.add_argument("--seed", type=int, default=0)
-    pipeline.add_argument("--quiet", action="store_true")
+    jackal_only = pipeline._actions[first:]
+    first = len(pipeline._actions)
     add_quadrotor_pipeline_arguments(pipeline)
-    pipeline.set_defaults(func=run_pipeline)
+    quadrotor_only = pipeline._actions[first:]
+    pipeline.set_defaults(
+        func=run_pipeline,
+        robot_only_options={"jackal": jackal_only, "quadrotor": quadrotor_only},
+    )
 
     compare = verbs.add_parser("compare", help="shipped LfLH planner vs DWA on BARN worlds")
     compare.add_argument("--weights", default="jackal-2.0")

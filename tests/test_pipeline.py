@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from lflh_drake.cli import main
 
@@ -53,3 +54,18 @@ def test_quadrotor_pipeline_refuses_another_speed(capsys):
     args = ["pipeline", "--robot", "quadrotor", "--max-speed", "1.0", "--out", "unused"]
     assert main(args) == 2
     assert "2.0 m/s" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("robot", "option"),
+    [
+        (["--robot", "quadrotor"], ["--deployment", "authors"]),
+        (["--robot", "quadrotor"], ["--worlds", "tuning"]),
+        (["--max-speed", "2.0"], ["--trials", "3"]),
+        (["--max-speed", "2.0"], ["--policy", "random"]),
+    ],
+)
+def test_pipeline_refuses_the_other_robots_options(robot, option, capsys):
+    assert main(["pipeline", *robot, *option, "--out", "unused"]) == 2
+    error = capsys.readouterr().err
+    assert option[0] in error and "is an option of --robot" in error
