@@ -39,6 +39,7 @@ from lflh_drake.models.cards import (
     write_model_card,
 )
 from lflh_drake.planner.depth_planner import DepthPlanner, DepthPlannerConfig, save_depth_planner
+from lflh_drake.planner.training import resume_or_start
 from lflh_drake.runs import torch_single_thread
 
 TRAINING_SET_KEYS = (
@@ -301,22 +302,18 @@ def _train_depth_planner(
     signature = {"training": asdict(training), "config": planner_config.to_dict()}
     signature["training"].pop("epochs")
     signature["training_set_sha256"] = data_record(set_path)["sha256"]
-    epoch = 0
-    earlier_sessions: list[dict] = []
-    if resume and checkpoint_path.exists():
-        state = torch.load(checkpoint_path, weights_only=False)
-        if state.get("signature") != signature:
-            raise DepthTrainingSetError(
-                f"{checkpoint_path}: checkpoint comes from another configuration or "
-                "training set; train afresh without --resume"
-            )
-        network.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        generator.set_state(state["generator"])
-        epoch = state["epoch"]
-        earlier_sessions = state.get("sessions", [])
-    elif log_path.exists():
-        log_path.unlink()
+    epoch, earlier_sessions = resume_or_start(
+        checkpoint_path if resume else None,
+        signature,
+        network,
+        optimizer,
+        generator,
+        log_path,
+        DepthTrainingSetError(
+            f"{checkpoint_path}: checkpoint comes from another configuration or "
+            "training set; train afresh without --resume"
+        ),
+    )
     session = new_session(command, epoch)
 
     def sessions_so_far() -> list[dict]:

@@ -107,6 +107,32 @@ def _loss(
     return (((predicted - actions) / limits) ** 2).mean()
 
 
+def resume_or_start(
+    checkpoint_path: Path | None,
+    signature: dict,
+    network: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    generator: torch.Generator,
+    log_path: Path,
+    mismatch: ValueError,
+) -> tuple[int, list[dict]]:
+    """Restore network, optimizer and sampler from ``checkpoint_path`` when it exists
+    (raising ``mismatch`` if it was written with another ``signature``); otherwise start
+    afresh, removing an old log. Returns the epoch to go on from and the earlier sessions.
+    Shared by the Jackal's and the quadrotor's behaviour cloning."""
+    if checkpoint_path is not None and checkpoint_path.exists():
+        state = torch.load(checkpoint_path, weights_only=False)
+        if state.get("signature") != signature:
+            raise mismatch
+        network.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        generator.set_state(state["generator"])
+        return state["epoch"], state.get("sessions", [])
+    if log_path.exists():
+        log_path.unlink()
+    return 0, []
+
+
 def train_planner(
     data_dir: str | os.PathLike,
     out_path: str | os.PathLike,
@@ -143,21 +169,15 @@ def train_planner(
     generator = torch.Generator().manual_seed(training.seed)
     signature = {"training": asdict(training), "config": planner_config.to_dict()}
     signature["training"].pop("epochs")
-    epoch = 0
-    earlier_sessions: list[dict] = []
-    if resume and checkpoint_path.exists():
-        state = torch.load(checkpoint_path, weights_only=False)
-        if state["signature"] != signature:
-            raise TrainingSetError(
-                f"{checkpoint_path}: checkpoint comes from another configuration"
-            )
-        network.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        generator.set_state(state["generator"])
-        epoch = state["epoch"]
-        earlier_sessions = state.get("sessions", [])
-    elif log_path.exists():
-        log_path.unlink()
+    epoch, earlier_sessions = resume_or_start(
+        checkpoint_path if resume else None,
+        signature,
+        network,
+        optimizer,
+        generator,
+        log_path,
+        TrainingSetError(f"{checkpoint_path}: checkpoint comes from another configuration"),
+    )
     session = new_session(command, epoch)
 
     def sessions_so_far() -> list[dict]:
