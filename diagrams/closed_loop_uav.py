@@ -63,6 +63,7 @@ from lflh_drake.uav.paths import (
     flight_plane,
     shortest_path,
 )
+from lflh_drake.uav.safety import DEFAULT_FLIGHT_DEPLOYMENT, flight_deployment
 
 GOAL_TOLERANCE = 2.0  # m, a goal counts as reached this close (3D)
 GOAL_SEPARATION = 20.0  # m, horizontal, from the previous goal (the first from the start)
@@ -84,15 +85,23 @@ def oracle_planner(wiring: PlannerWiring) -> OutputPort:
     return planner.GetOutputPort("reference")
 
 
-def lflh_planner(wiring: PlannerWiring, weights: str = DEFAULT_LFLH_WEIGHTS) -> OutputPort:
+def lflh_planner(
+    wiring: PlannerWiring,
+    weights: str = DEFAULT_LFLH_WEIGHTS,
+    deployment: str = DEFAULT_FLIGHT_DEPLOYMENT,
+) -> OutputPort:
     """The learned planner f_theta (:class:`DepthLfLHPlanner`, ``weights`` a file or a
-    shipped name) on its own depth camera, of the preset its network was trained on,
-    rendering the forest at the camera's rate; each frame is checked at the camera pose
-    it was taken from."""
+    shipped name, deployed as the ``deployment`` preset of
+    :data:`~lflh_drake.uav.safety.FLIGHT_DEPLOYMENT_PRESETS`) on its own depth camera, of
+    the preset its network was trained on, rendering the forest at the camera's rate;
+    each frame is checked at the camera pose it was taken from."""
     from lflh_drake.systems.depth_lflh_planner import DepthLfLHPlanner  # torch: only here
 
     planner = wiring.builder.AddNamedSystem(
-        "lflh_planner", DepthLfLHPlanner.from_weights(weights, robot=wiring.quadrotor)
+        "lflh_planner",
+        DepthLfLHPlanner.from_weights(
+            weights, robot=wiring.quadrotor, safety=flight_deployment(deployment)
+        ),
     )
     camera = wiring.builder.AddNamedSystem(
         "depth_camera", DepthCamera(planner.camera, wiring.forest.obstacles, seed=wiring.seed)
@@ -113,13 +122,20 @@ EVALUATION_PLANNERS: dict[str, PlannerFactory] = {
 }
 
 
-def evaluation_planner(name: str, weights: str | None = None) -> PlannerFactory:
-    """The factory of ``--planner name`` (``weights``: the LfLH planner's, default
-    :data:`DEFAULT_LFLH_WEIGHTS`); a picklable module-level callable."""
+def evaluation_planner(
+    name: str, weights: str | None = None, deployment: str | None = None
+) -> PlannerFactory:
+    """The factory of ``--planner name`` (``weights``, ``deployment``: the LfLH planner's,
+    default :data:`DEFAULT_LFLH_WEIGHTS` and ``full``); a picklable module-level
+    callable."""
     if name not in EVALUATION_PLANNERS:
         raise ValueError(f"unknown planner '{name}', expected one of {sorted(EVALUATION_PLANNERS)}")
     if name == "lflh":
-        return functools.partial(lflh_planner, weights=weights or DEFAULT_LFLH_WEIGHTS)
+        return functools.partial(
+            lflh_planner,
+            weights=weights or DEFAULT_LFLH_WEIGHTS,
+            deployment=deployment or DEFAULT_FLIGHT_DEPLOYMENT,
+        )
     return EVALUATION_PLANNERS[name]
 
 
@@ -132,6 +148,7 @@ class TrialSettings:
     forest: str = "lflh"  # a preset (generated with seed + trial) or a forest file
     planner: str = "ego"
     weights: str | None = None
+    deployment: str | None = None  # the LfLH planner's preset (None: full)
     max_minutes: float = 20.0
     goal_tolerance: float = GOAL_TOLERANCE
     goal_separation: float = GOAL_SEPARATION
@@ -403,7 +420,9 @@ def run_trial(
         settings.goal_clearance,
     )
     if planner_factory is None:
-        planner_factory = evaluation_planner(settings.planner, settings.weights)
+        planner_factory = evaluation_planner(
+            settings.planner, settings.weights, settings.deployment
+        )
     meshcat = None
     if record_html is not None:
         meshcat = _replay_meshcat()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -225,21 +226,47 @@ class DepthLfLHPlanner(LeafSystem):
 
     def propose(self, context: Context) -> LocalPlan:
         """f_theta's plan (W, absolute time) from ``context``'s inputs, unchecked."""
+        return self.propose_turned(context, (0.0,))[0]
+
+    def propose_turned(self, context: Context, angles: Sequence[float]) -> list[LocalPlan]:
+        """f_theta's plans (W, absolute time, unchecked) to the local goal turned by each
+        of ``angles`` (rad, about z in P), in one batched query."""
         state = np.asarray(self._state_port.Eval(context), dtype=float)
         config = self._network.config
         goal, velocity, omega = network_inputs(
             state, self._goal_port.Eval(context), config.local_goal_distance
         )
+        angles = np.asarray(angles, dtype=float)
+        cos, sin = np.cos(angles), np.sin(angles)
+        goals = np.stack(
+            [
+                cos * goal[0] - sin * goal[1],
+                sin * goal[0] + cos * goal[1],
+                np.full_like(cos, goal[2]),
+            ],
+            axis=1,
+        )
+        count = len(angles)
         depth = depth_network_input(self._depth_image(context), config)
         with torch.inference_mode():
             control_P = self._network(
-                depth,
-                torch.as_tensor(goal[None], dtype=torch.float32),
-                torch.as_tensor(velocity[None], dtype=torch.float32),
-                torch.as_tensor(omega[None], dtype=torch.float32),
-            )[0].numpy()
-        control_W = state[0:3] + control_P.astype(float) @ plan_frame(state).matrix().T
-        return LocalPlan(control_W, config.knot_span, context.get_time(), True, "network")
+                depth.expand(count, *depth.shape[1:]),
+                torch.as_tensor(goals, dtype=torch.float32),
+                torch.as_tensor(np.repeat(velocity[None], count, axis=0), dtype=torch.float32),
+                torch.as_tensor(np.repeat(omega[None], count, axis=0), dtype=torch.float32),
+            ).numpy()
+        R_WP = plan_frame(state).matrix()
+        reasons = ["network" if angle == 0.0 else "detour" for angle in angles]
+        return [
+            LocalPlan(
+                state[0:3] + control.astype(float) @ R_WP.T,
+                config.knot_span,
+                context.get_time(),
+                True,
+                reason,
+            )
+            for control, reason in zip(control_P, reasons, strict=True)
+        ]
 
     def _depth_image(self, context: Context) -> np.ndarray:
         depth = self._depth_port.Eval(context)
@@ -281,6 +308,7 @@ class DepthLfLHPlanner(LeafSystem):
             self._robot.collision_radius,
             self._robot.max_acceleration,
             self._safety,
+            lambda angles: self.propose_turned(context, angles),
         )
         remembered = remember(previous.remembered, view, x[0:3], self._safety)
         counts = previous.status

@@ -116,6 +116,35 @@ def test_reference_is_the_network_plan_in_W_by_hand():
     assert status.planning_time_s > 0.0
 
 
+class _TowardTheGoal(DepthPlanner):
+    """f_theta that flies straight at 1 m/s toward its local goal, whatever it sees."""
+
+    def forward(self, depth, goal, velocity, angular_velocity):  # noqa: ANN001, ANN201
+        direction = goal / goal.norm(dim=1, keepdim=True)
+        steps = torch.arange(CONFIG.num_control_points, dtype=torch.float32) - 1.0
+        return steps[None, :, None] * CONFIG.knot_span * direction[:, None, :]
+
+
+def test_turned_plans_head_to_the_turned_local_goals_in_one_batch():
+    system = DepthLfLHPlanner(_TowardTheGoal(CONFIG), safety=FlightSafetyConfig(check=False))
+    context = system.CreateDefaultContext()
+    depth = np.zeros((CONFIG.camera.height, CONFIG.camera.width), np.float32)
+    p, yaw = np.array([1.0, 2.0, 1.5]), math.pi / 2  # P's +x is W's +y
+    _fixed(context, system, depth, _state(p, yaw, [0.0, 0.0, 0.0]), np.array([1.0, 20.0, 1.5]))
+    angles = (0.0, math.radians(30.0), -math.radians(60.0))
+    plans = system.propose_turned(context, angles)
+    assert [plan.reason for plan in plans] == ["network", "detour", "detour"]
+    for plan, angle in zip(plans, angles, strict=True):
+        heading = np.diff(plan.control_points[[1, -1]], axis=0)[0]
+        # Turned about z, counter-clockwise: from W's +y (yaw 90 deg) by the angle.
+        expected = np.array([math.cos(yaw + angle), math.sin(yaw + angle), 0.0])
+        np.testing.assert_allclose(heading / np.linalg.norm(heading), expected, atol=1e-6)
+        np.testing.assert_allclose(plan.control_points[1], p, atol=1e-6)
+    np.testing.assert_allclose(
+        system.propose(context).control_points, plans[0].control_points, atol=1e-6
+    )
+
+
 def test_a_wall_ahead_stops_the_plan():
     """A depth image of a wall 1 m ahead everywhere: the plan into it is stopped."""
     system = DepthLfLHPlanner(_constant_network([2.0, 0.0, 0.0]))

@@ -23,9 +23,10 @@ ANALYSIS = Path(__file__).resolve().parents[1] / "analysis"
 CAP_S = 300.0
 
 
-def _write_folder(folder, trials, max_minutes=CAP_S / 60.0):
+def _write_folder(folder, trials, max_minutes=CAP_S / 60.0, shares=None):
     """A results folder: ``trials`` = [(end, survival_time_s, planning_ms, goals)], goals
-    as [(success, shortest_m, flown_m, counted)]."""
+    as [(success, shortest_m, flown_m, counted)]; ``shares``: per trial, the branch share
+    columns of its row."""
     folder.mkdir(parents=True)
     with (
         runs.AppendingCsvWriter(folder / "results.csv", RESULTS_SCHEMA, ValueError) as results,
@@ -55,6 +56,7 @@ def _write_folder(folder, trials, max_minutes=CAP_S / 60.0):
                     "survival_distance_m": 2.0 * survival,
                     "goals_attempted": len(goals),
                     "planning_ms_per_step": planning_ms,
+                    **(shares[trial] if shares else {}),
                     "error": "",
                 }
             )
@@ -81,6 +83,12 @@ def folders(tmp_path_factory):
             ("collision", 200.0, 3.0, [(False, 20.0, 1.0, True)]),
             ("error", None, None, []),
         ],
+        shares=[
+            {"share_distance_network": 0.5, "share_distance_detour": 0.3},
+            {"share_distance_network": 1.0, "share_distance_detour": 0.0},
+            {"share_distance_network": 0.9, "share_distance_stop": 0.1},
+            {},
+        ],
     )
     return ego, lflh
 
@@ -106,6 +114,10 @@ def test_table_iii_by_hand(folders):
     assert rows[3][1:] == ["0.45", "0.50"]
     assert rows[4][1] == f"40.000 ± {np.std([30.0, 40.0, 50.0]):.3f}"
     assert rows[5][1:] == ["2 / 4", "2 / 3"]  # the goal the cap cut is not counted
+    # f_theta's share: network + detour, over the trials that flew (no shares for Ego).
+    assert compare.f_theta_share(lflh.rows) == pytest.approx((0.8 + 1.0 + 0.9) / 3.0)
+    assert compare.f_theta_share(ego.rows) is None and rows[7][1] == "-"
+    assert rows[7][0].startswith("f_theta's plans")
     text = compare.format_table_iii([ego, lflh])
     assert "planning 20.0 x cheaper per step than Ego-Planner" in text
     assert f"survival time {800.0 / 3.0 / 150.0:.2f} x Ego-Planner's" in text

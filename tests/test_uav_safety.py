@@ -1,5 +1,6 @@
 """The quadrotor LfLH deployment's check and recoveries (lflh_drake/uav/safety.py)."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -11,19 +12,24 @@ from lflh_drake.geometry3d import Obstacles3D
 from lflh_drake.navigation.ego_local_planner import LocalPlan
 from lflh_drake.robots import QUADROTOR, DepthCameraConfig
 from lflh_drake.uav.safety import (
+    FLIGHT_DEPLOYMENT_PRESETS,
     DepthView,
     FlightBranch,
     FlightDeploymentState,
     FlightMode,
     FlightSafetyConfig,
     arc_plan,
+    body_clearance,
     braking_plan,
+    clearances,
     decide_flight,
     first_collision_time,
+    flight_deployment,
     goal_side,
     in_view,
     plan_collision_time,
     remember,
+    vertical_plan,
 )
 
 CAMERA = DepthCameraConfig.preset("160x120")
@@ -269,3 +275,153 @@ def test_memory_keeps_what_left_the_view_near_the_body():
     assert again.remembered.shape[1] == 0
     # Far away, forgotten.
     assert remember(kept, turned, [10.0, 0.0, HEIGHT], config).shape[1] == 0
+
+
+def test_clearances_by_hand():
+    positions = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 2.8]])
+    points = np.array([[0.0, 0.1, 1.0], [5.0, 5.0, 5.0]]).T  # 0.1 m from the first
+    # The second: 1.0 m from the near point (clipped at 0.3) but 0.1 m under the ceiling.
+    got = clearances(positions, points, 0.3, (0.0, 2.9))
+    np.testing.assert_allclose(got, [0.1, 0.1])
+    np.testing.assert_allclose(clearances(positions, points, 0.05), [0.05, 0.05])
+
+
+def _inside_the_margin():
+    """The body 0.23 m from a pillar's surface ahead: outside its 0.2 m sphere, inside the
+    checked 0.25 m (hover drift), looking at the pillar."""
+    view = _view(_pillar(0.5, 0.0, radius=0.27))
+    radius = RADIUS + FlightSafetyConfig().margin
+    clearance = body_clearance([0.0, 0.0, HEIGHT], view, radius, FlightSafetyConfig())
+    return view, radius, clearance
+
+
+def test_body_clearance_is_the_nearest_image_point():
+    view, radius, clearance = _inside_the_margin()
+    assert 0.23 - 0.005 < clearance < 0.23 + 0.01  # pixel points on the surface
+    assert clearance == pytest.approx(
+        np.linalg.norm(view.points_W - np.array([[0.0], [0.0], [HEIGHT]]), axis=0).min()
+    )
+
+
+def test_escape_from_inside_the_margin():
+    view, radius, clearance = _inside_the_margin()
+    away = _line_plan([0.0, 0.0, HEIGHT], [-0.5, 0.0, 0.0])
+    closer = _line_plan([0.0, 0.0, HEIGHT], [0.5, 0.0, 0.0])
+    hover = _line_plan([0.0, 0.0, HEIGHT], [0.0, 0.0, 0.0])
+    # Backing away leaves the view; samples 5 mm (0.01 s) apart.
+    blind = FlightSafetyConfig(require_seen=False, max_sample_spacing=0.005)
+    # Without the escape nothing is clear: the body is already inside the radius.
+    assert plan_collision_time(away, 0.0, view, radius, blind, clearance) == 0.0
+    escape = dataclasses.replace(blind, escape_tolerance=0.005)
+    assert plan_collision_time(away, 0.0, view, radius, escape, clearance) == math.inf
+    # Refused at the first sample 5 mm nearer (at 0.5 m/s: 0.01 s).
+    refused = plan_collision_time(closer, 0.0, view, radius, escape, clearance)
+    assert 0.01 <= refused <= 0.02 + 1e-9
+    # Staying inside the radius is no escape: refused at the horizon's end.
+    assert plan_collision_time(hover, 0.0, view, radius, escape, clearance) == pytest.approx(
+        escape.horizon
+    )
+    # A 2 cm tolerance stops at the floor instead: the body's 0.2 m + half the margin.
+    loose = dataclasses.replace(blind, escape_tolerance=0.02)
+    floored = plan_collision_time(closer, 0.0, view, radius, loose, clearance)
+    reach_floor = (clearance - (RADIUS + 0.5 * loose.margin)) / 0.5
+    assert reach_floor <= floored <= reach_floor + 0.01 + 1e-9
+    # From under the floor (a clearance of 0.21 m given), no nearer than 0.21 m at all,
+    # but away is still clear.
+    under = plan_collision_time(closer, 0.0, view, radius, loose, 0.21)
+    assert (clearance - 0.21) / 0.5 <= under <= (clearance - 0.21) / 0.5 + 0.01 + 1e-9
+    assert plan_collision_time(away, 0.0, view, radius, loose, 0.21) == math.inf
+
+
+def test_inside_the_margin_authors_hold_full_backs_off():
+    view, _, _ = _inside_the_margin()
+    into = _line_plan([0.0, 0.0, HEIGHT], [1.0, 0.0, 0.0], time=1.0)
+    at_rest = FlightDeploymentState(FlightMode.STOPPING, 1.0, None)
+    authors = _decide(
+        at_rest, [0.0, 0.0, 0.0], into, view, config=FLIGHT_DEPLOYMENT_PRESETS["authors"]
+    )
+    assert authors.branch == FlightBranch.HOLD
+    full = _decide(at_rest, [0.0, 0.0, 0.0], into, view, config=FLIGHT_DEPLOYMENT_PRESETS["full"])
+    assert full.branch == FlightBranch.BACK
+    assert full.plan.sample([full.plan.end_time])[0][0] < -0.1  # away from the pillar
+
+
+def test_a_clear_detour_is_flown_in_order_and_keeps_driving():
+    blocked = _view(_pillar(1.2, -0.2))
+    into = _line_plan([0.0, 0.0, HEIGHT], [2.0, 0.0, 0.0], time=1.0)  # 0.2 m off its axis
+    second = _line_plan([0.0, 0.0, HEIGHT], [1.0, 0.5, 0.0], time=1.0)  # 0.42 m clear
+    third = _line_plan([0.0, 0.0, HEIGHT], [1.0, 0.3, 0.0], time=1.0)
+    asked = []
+
+    def detours(angles):
+        asked.append(tuple(angles))
+        return [into, second, third]
+
+    config = FlightSafetyConfig(detour_angles=(0.3, -0.3, 0.6))
+    driving = FlightDeploymentState()
+    position, velocity = np.array([0.0, 0.0, HEIGHT]), np.array([2.0, 0.0, 0.0])
+    goal = np.array([10.0, 0.0, HEIGHT])
+    args = (blocked, lambda: into, RADIUS, QUADROTOR.max_acceleration, config)
+    decision = decide_flight(driving, 1.0, position, velocity, 0.0, goal, *args, detours)
+    assert asked == [config.detour_angles]
+    assert decision.branch == FlightBranch.DETOUR and decision.plan is second
+    assert decision.state == FlightDeploymentState()  # still driving: no recovery
+    assert math.isfinite(decision.collision_time)  # f_theta's own plan was refused
+    # No detour given: the same step brakes.
+    braked = decide_flight(driving, 1.0, position, velocity, 0.0, goal, *args)
+    assert braked.branch == FlightBranch.STOP
+
+
+def test_vertical_plan_by_hand():
+    config = FlightSafetyConfig()
+    plan = vertical_plan([1.0, 2.0, 1.5], -0.4, 3.0, config)
+    end = plan.sample([plan.end_time])[0]
+    np.testing.assert_allclose(end, [1.0, 2.0, 1.1], atol=1e-9)
+    times = np.linspace(plan.start_time, plan.end_time, 400)
+    velocities = np.gradient(plan.sample(times), times, axis=0)
+    np.testing.assert_allclose(velocities[[0, -1]], 0.0, atol=0.02)  # from rest to rest
+    np.testing.assert_allclose(velocities[:, :2], 0.0, atol=1e-9)  # straight down
+    assert np.abs(velocities[:, 2]).max() == pytest.approx(config.vertical_speed, rel=0.05)
+
+
+def test_boxed_in_climbs_toward_the_goal_then_holds():
+    # Pillars close on both sides ahead (no arc) and remembered points behind (no back-off).
+    walls = Obstacles3D(
+        cylinders=np.array([[0.45, 0.35, 0.15, 0.0, 3.0], [0.45, -0.35, 0.15, 0.0, 3.0]]),
+        capsules=np.zeros((0, 7)),
+        ellipsoids=np.zeros((0, 6)),
+        ground_z=0.0,
+    )
+    behind = np.array(
+        [[-0.3, y, z] for y in (-0.3, -0.15, 0.0, 0.15, 0.3) for z in (1.4, 1.5, 1.6)]
+    )
+    X_WC = camera_pose(RigidTransform(np.array([0.0, 0.0, HEIGHT])), CAMERA)
+    view = DepthView(render_depth(X_WC, CAMERA, walls), CAMERA, X_WC, behind.T)
+    into = _line_plan([0.0, 0.0, HEIGHT], [1.0, 0.0, 0.0], time=1.0)
+    at_rest = FlightDeploymentState(FlightMode.STOPPING, 1.0, None)
+    full = FLIGHT_DEPLOYMENT_PRESETS["full"]
+    decision = _decide(at_rest, [0.0, 0.0, 0.0], into, view, config=full)
+    # The goal is at the body's height: up first (the ceiling is 1.4 m above).
+    assert decision.branch == FlightBranch.VERTICAL
+    assert decision.plan.sample([decision.plan.end_time])[0][2] == pytest.approx(
+        HEIGHT + full.vertical_step
+    )
+    # While it lasts the step is kept and counted as VERTICAL.
+    kept = _decide(decision.state, [0.0, 0.0, 0.3], into, view, time=1.2, config=full)
+    assert kept.branch == FlightBranch.VERTICAL and kept.plan is decision.plan
+    # Under a ceiling and over the ground with no room for a step: it holds.
+    tight = dataclasses.replace(full, ceiling_height=HEIGHT + 0.3, ground_height=HEIGHT - 0.3)
+    assert _decide(at_rest, [0.0, 0.0, 0.0], into, view, config=tight).branch == FlightBranch.HOLD
+
+
+def test_deployment_presets():
+    assert not flight_deployment("network").check
+    assert flight_deployment("authors") == FlightSafetyConfig()
+    full = flight_deployment("full")
+    assert full.detour_angles and full.escape_tolerance and full.vertical_step
+    with pytest.raises(ValueError, match="unknown deployment 'bold'; expected one of network"):
+        flight_deployment("bold")
+    with pytest.raises(ValueError, match="detour_angles"):
+        FlightSafetyConfig(detour_angles=(0.0,))
+    with pytest.raises(ValueError, match="escape_tolerance must be > 0 or None"):
+        FlightSafetyConfig(escape_tolerance=0.0)

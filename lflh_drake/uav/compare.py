@@ -126,7 +126,8 @@ def _cell(stats: dict, digits: int = 2) -> str:
 def table_iii_rows(sets: Sequence[UavResultSet]) -> list[list[str]]:
     """Table III as rows of text cells: a header (metric, then each label), survival time
     (s), survival distance (m), SPL, planning time per step (ms), goals reached of those
-    counted, trials (collision / cap / error)."""
+    counted, trials (collision / cap / error), the shares of distance and steps flown on
+    f_theta's own plans (:func:`f_theta_share`)."""
     header = ["metric", *(s.label for s in sets)]
 
     def spl(summary: dict) -> str:
@@ -152,7 +153,38 @@ def table_iii_rows(sets: Sequence[UavResultSet]) -> list[list[str]]:
             *(f"{s.summary['goals_reached']} / {s.summary['goals_counted']}" for s in sets),
         ],
         ["Trials (collision / cap / error)", *(ends(s.summary) for s in sets)],
+        # What flew: f_theta's own plans, or the deployment's recoveries (lflh rows).
+        [
+            "f_theta's plans: share of distance / steps",
+            *(_f_theta_cell(s.rows) for s in sets),
+        ],
     ]
+
+
+F_THETA_BRANCHES = ("network", "detour")
+"""The branches (``FlightBranch`` labels) that fly f_theta's own plans."""
+
+
+def f_theta_share(rows: Sequence[dict], kind: str = "distance") -> float | None:
+    """Mean over the trials (error rows left out) of the share of ``kind`` ("distance" or
+    "steps") flown on f_theta's plans (:data:`F_THETA_BRANCHES`); None when the rows
+    have no branch shares (Ego-Planner's)."""
+    values = []
+    for row in rows:
+        if row.get("error"):
+            continue
+        cells = [row.get(f"share_{kind}_{branch}") for branch in F_THETA_BRANCHES]
+        known = [c for c in cells if isinstance(c, float) and math.isfinite(c)]
+        if known:
+            values.append(sum(known))
+    return float(np.mean(values)) if values else None
+
+
+def _f_theta_cell(rows: Sequence[dict]) -> str:
+    distance, steps = f_theta_share(rows, "distance"), f_theta_share(rows, "steps")
+    if distance is None or steps is None:
+        return "-"
+    return f"{distance:.2f} / {steps:.2f}"
 
 
 def table_iii_markdown(sets: Sequence[UavResultSet]) -> str:

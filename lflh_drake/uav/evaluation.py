@@ -51,7 +51,11 @@ import numpy as np
 
 from lflh_drake import runs
 from lflh_drake.forests import FOREST_PRESETS
-from lflh_drake.uav.safety import FLIGHT_BRANCH_SHARE_COLUMNS
+from lflh_drake.uav.safety import (
+    DEFAULT_FLIGHT_DEPLOYMENT,
+    FLIGHT_BRANCH_SHARE_COLUMNS,
+    FLIGHT_DEPLOYMENT_PRESETS,
+)
 
 RESULT_COLUMNS = (
     "trial",
@@ -155,6 +159,7 @@ GOALS_SCHEMA = runs.RowSchema(
 _IDENTITY_KEYS = (
     "planner",
     "weights",
+    "deployment",
     "forest",
     "forest_sha256",
     "seed",
@@ -368,7 +373,9 @@ def _check_planner(template, planner_factory: Callable | None) -> None:
     from lflh_drake.diagrams.closed_loop_uav import build_closed_loop_uav, evaluation_planner
 
     forest = template.load_forest()
-    factory = planner_factory or evaluation_planner(template.planner, template.weights)
+    factory = planner_factory or evaluation_planner(
+        template.planner, template.weights, template.deployment
+    )
     try:
         build_closed_loop_uav(forest, np.array([forest.start]), factory, robot=template.quadrotor)
     except Exception as error:  # noqa: BLE001 - shown to the user as one line
@@ -388,6 +395,7 @@ def evaluate_uav(
     max_minutes: float = 20.0,
     workers: int = 1,
     weights: str | None = None,
+    deployment: str | None = None,
     record: bool = False,
     progress: bool = True,
     planner_factory: Callable | None = None,
@@ -405,6 +413,9 @@ def evaluate_uav(
         workers: worker processes (``spawn``); 1 runs in this process.
         weights: the LfLH planner's weights, a file or a shipped name (``--planner
             lflh`` only; default ``quadrotor-2.0``).
+        deployment: how the LfLH planner is deployed, a preset of
+            :data:`~lflh_drake.uav.safety.FLIGHT_DEPLOYMENT_PRESETS` (``--planner lflh``
+            only; default ``full``).
         record: write a Meshcat replay of every trial under ``out_dir/replays``.
         planner_factory: a custom planner, a picklable module-level
             :data:`~lflh_drake.diagrams.uav_collection.PlannerFactory`.
@@ -428,6 +439,14 @@ def evaluate_uav(
             )
         if weights is not None and planner != "lflh":
             raise UavEvaluationError("--weights applies to --planner lflh only")
+        if deployment is not None and planner != "lflh":
+            raise UavEvaluationError("--deployment applies to --planner lflh only")
+        if planner == "lflh":
+            deployment = deployment or DEFAULT_FLIGHT_DEPLOYMENT
+    if deployment is not None and deployment not in FLIGHT_DEPLOYMENT_PRESETS:
+        raise UavEvaluationError(
+            f"--deployment {deployment!r}: expected one of {', '.join(FLIGHT_DEPLOYMENT_PRESETS)}"
+        )
     forest_name, forest_sha256 = _forest_identity(forest)
     try:
         template = TrialSettings(
@@ -435,6 +454,7 @@ def evaluate_uav(
             forest=forest_name,
             planner=planner,
             weights=weights,
+            deployment=deployment,
             max_minutes=max_minutes,
         )
     except ValueError as error:
@@ -445,6 +465,7 @@ def evaluate_uav(
     settings = {
         "planner": planner if planner_factory is None else runs.qualified_name(planner_factory),
         "weights": weights,
+        "deployment": deployment,
         "forest": forest_name,
         "forest_sha256": forest_sha256,
         "seed": seed,
@@ -539,6 +560,7 @@ def run_uav_evaluate(args: argparse.Namespace) -> int:
             max_minutes=args.max_minutes,
             workers=args.workers,
             weights=args.weights,
+            deployment=args.deployment,
             record=args.record,
             progress=not args.quiet,
         )
@@ -581,6 +603,15 @@ def add_evaluate_parser(uav_verbs: argparse._SubParsersAction) -> argparse.Argum
         default=None,
         metavar="W",
         help="LfLH planner weights: a file or a shipped name (default quadrotor-2.0)",
+    )
+    parser.add_argument(
+        "--deployment",
+        default=None,
+        choices=list(FLIGHT_DEPLOYMENT_PRESETS),
+        help="how the LfLH planner is deployed: network (f_theta alone), authors (the "
+        "paper's check, stop and turning arcs) or full (with f_theta's detours, the escape "
+        f"from the margin and more recoveries; the default for --planner lflh: "
+        f"{DEFAULT_FLIGHT_DEPLOYMENT})",
     )
     parser.add_argument(
         "--forest",

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING
@@ -66,6 +66,8 @@ class FlightBranch(IntEnum):
     TURN = 2  # a small checked arc that turns the camera, until f_theta's plan clears
     BACK = 3  # no arc was clear: backing off on an arc behind (checked against memory)
     HOLD = 4  # nothing was clear: hovering in place
+    DETOUR = 5  # f_theta's plan to a local goal turned off the goal's line, checked clear
+    VERTICAL = 6  # no arc was clear: climbing or descending (checked against memory)
 
     @property
     def label(self) -> str:
@@ -132,6 +134,21 @@ class FlightSafetyConfig:
     arc_angle: float = float(np.deg2rad(60.0))  # rad swept by one arc
     arc_speed: float = 0.5  # m/s, the peak speed on an arc
     knot_span: float = 0.1  # s of the braking and arc B-splines
+    # Beyond the authors' deployment (the ``full`` preset; empty or None: off).
+    # rad: when f_theta's plan to the goal is not clear, its plans to local goals turned
+    # by these angles about z are checked in order and the first clear one is flown
+    # (DETOUR): f_theta's own plans, one batched query.
+    detour_angles: tuple[float, ...] = ()
+    # m: a body already nearer a point (or the ground or ceiling) than the checked radius
+    # (hover drift, a remembered point) finds no plan clear and holds for good; with an
+    # escape tolerance, a plan that comes no nearer than the body is now, less this, and
+    # is out of the checked radius by the horizon's end counts as clear.
+    escape_tolerance: float | None = None
+    back_both_sides: bool = False  # the back-off arc to the other side too
+    # m climbed or descended (toward the goal's height first) from rest when no arc is
+    # clear (VERTICAL): the yaw holds, the view changes. Out of view: checked on memory.
+    vertical_step: float | None = None
+    vertical_speed: float = 0.5  # m/s, the peak speed of a vertical step
 
     def __post_init__(self) -> None:
         positive = (
@@ -143,6 +160,7 @@ class FlightSafetyConfig:
             "arc_angle",
             "arc_speed",
             "knot_span",
+            "vertical_speed",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:
@@ -154,12 +172,50 @@ class FlightSafetyConfig:
                 raise ValueError(
                     f"FlightSafetyConfig.{name} must be >= 0, got {getattr(self, name)}"
                 )
+        for name in ("escape_tolerance", "vertical_step"):
+            value = getattr(self, name)
+            if value is not None and not value > 0.0:
+                raise ValueError(f"FlightSafetyConfig.{name} must be > 0 or None, got {value}")
+        for angle in self.detour_angles:
+            if not 0.0 < abs(angle) <= math.pi:
+                raise ValueError(
+                    f"FlightSafetyConfig.detour_angles must lie in [-pi, pi] without 0, "
+                    f"got {self.detour_angles}"
+                )
         for name in ("memory_stride", "check_stride"):
             stride = getattr(self, name)
             if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
                 raise ValueError(
                     f"FlightSafetyConfig.{name} must be an integer >= 1, got {stride!r}"
                 )
+
+
+FLIGHT_DEPLOYMENT_PRESETS: dict[str, FlightSafetyConfig] = {
+    "network": FlightSafetyConfig(check=False),
+    # The paper's check with the authors' stop-and-turn (and our back-off arc, one side),
+    # hovering when nothing is clear.
+    "authors": FlightSafetyConfig(),
+    # Chosen on forests of seeds 100-119 (never the reported 0-9): f_theta's detours to
+    # local goals 30 and 60 deg off, the escape from inside the margin, both back-off
+    # arcs and 0.4 m vertical steps before hovering.
+    "full": FlightSafetyConfig(
+        detour_angles=tuple(float(np.deg2rad(a)) for a in (30.0, -30.0, 60.0, -60.0)),
+        escape_tolerance=0.005,
+        back_both_sides=True,
+        vertical_step=0.4,
+    ),
+}
+"""``lflh uav evaluate --deployment``: how f_theta is deployed."""
+DEFAULT_FLIGHT_DEPLOYMENT = "full"
+
+
+def flight_deployment(preset: str) -> FlightSafetyConfig:
+    """The :class:`FlightSafetyConfig` of a preset of :data:`FLIGHT_DEPLOYMENT_PRESETS`."""
+    if preset not in FLIGHT_DEPLOYMENT_PRESETS:
+        raise ValueError(
+            f"unknown deployment {preset!r}; expected one of {', '.join(FLIGHT_DEPLOYMENT_PRESETS)}"
+        )
+    return FLIGHT_DEPLOYMENT_PRESETS[preset]
 
 
 @dataclass(frozen=True)
@@ -360,22 +416,76 @@ def in_view(positions: ArrayLike, X_WC: np.ndarray, camera: DepthCameraConfig) -
     )
 
 
+def clearances(
+    positions: ArrayLike,
+    points_W: ArrayLike,
+    radius: float,
+    height_range: tuple[float | None, float | None] = (None, None),
+) -> np.ndarray:
+    """(T,) the distance (m) from each of ``positions`` (T, 3) to the nearest point of
+    ``points_W`` (3, P), the floor or the ceiling of ``height_range`` (None: none),
+    clipped at ``radius``: nearer than ``radius`` is all a check needs to know."""
+    positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+    points_W = np.asarray(points_W, dtype=float).reshape(3, -1)
+    result = np.full(len(positions), float(radius))
+    floor, ceiling = height_range
+    if floor is not None:
+        result = np.minimum(result, positions[:, 2] - floor)
+    if ceiling is not None:
+        result = np.minimum(result, ceiling - positions[:, 2])
+    low, high = positions.min(axis=0) - radius, positions.max(axis=0) + radius
+    near = points_W[:, np.all((points_W >= low[:, None]) & (points_W <= high[:, None]), axis=0)]
+    if near.shape[1]:
+        squared = ((positions[:, :, None] - near[None]) ** 2).sum(axis=1).min(axis=1)
+        result = np.minimum(result, np.sqrt(squared))
+    return result
+
+
+def body_clearance(
+    position: ArrayLike, view: DepthView, radius: float, config: FlightSafetyConfig
+) -> float:
+    """m from the body centre at ``position`` to the nearest point of ``view`` (the image's
+    and the remembered), the ground or the ceiling, clipped at ``radius``."""
+    position = np.asarray(position, dtype=float).reshape(1, 3)
+    reach = float(np.linalg.norm(position[0] - view.X_WC[:3, 3])) + radius
+    heights = (config.ground_height, config.ceiling_height)
+    return float(clearances(position, view.obstacle_points(reach), radius, heights)[0])
+
+
 def plan_collision_time(
     plan: LocalPlan,
     time: float,
     view: DepthView,
     radius: float,
     config: FlightSafetyConfig,
+    clearance: float = math.inf,
 ) -> float:
     """s from ``time`` to ``plan``'s first predicted collision within the horizon (inf:
     clear): a point of ``view`` in the body sphere of ``radius``, the ground or the
-    ceiling, or (``config.require_seen``) a position the view does not show."""
+    ceiling, or (``config.require_seen``) a position the view does not show.
+
+    ``clearance`` (m): the body's now (:func:`body_clearance`). Below ``radius`` (and
+    with ``config.escape_tolerance``) the plan escapes instead: it collides where it
+    comes nearer than min(clearance, its start's) less the tolerance (but never nearer
+    than the body's sphere, ``radius - config.margin``, plus half the margin, and from
+    nearer than that no nearer at all), or at the horizon's end if it is still inside
+    ``radius`` there."""
     times = check_times(plan, time, config.horizon, config.max_sample_spacing)
     positions = plan.sample(times)
     heights = (config.ground_height, config.ceiling_height)
     reach = float(np.linalg.norm(positions - view.X_WC[:3, 3], axis=1).max()) + radius
     points_W = view.obstacle_points(reach)
-    collision = first_collision_time(times, positions, points_W, radius, heights)
+    if config.escape_tolerance is not None and clearance < radius:
+        along = clearances(positions, points_W, radius, heights)
+        # Never nearer than the body's own sphere (radius - margin) plus half the margin
+        # (else replanning every step could ratchet the body in a tolerance at a time),
+        # and from nearer than that, no nearer at all.
+        start = min(clearance, along[0])
+        floor = min(start, max(start - config.escape_tolerance, radius - 0.5 * config.margin))
+        hit = (along < floor) | ((np.arange(len(times)) == len(times) - 1) & (along < radius))
+        collision = float(times[np.argmax(hit)]) if hit.any() else math.inf
+    else:
+        collision = first_collision_time(times, positions, points_W, radius, heights)
     if config.require_seen:
         far = np.linalg.norm(positions - positions[0], axis=1) > config.blind_reach
         soon = times <= time + config.seen_horizon
@@ -467,6 +577,25 @@ def arc_plan(
     return _local_plan(control, config.knot_span, time, "recovery")
 
 
+def vertical_plan(
+    position: ArrayLike, step: float, time: float, config: FlightSafetyConfig
+) -> LocalPlan:
+    """From rest at ``position``, straight up (``step`` > 0, m) or down, starting and
+    ending at rest (s(t) = |step| (1 - cos(pi t / T)) / 2, peak speed
+    ``config.vertical_speed``). The SE(3) controller holds the yaw (no horizontal
+    motion)."""
+    p0 = np.asarray(position, dtype=float)
+    duration = 0.5 * math.pi * abs(step) / config.vertical_speed
+
+    def along(t: np.ndarray) -> np.ndarray:
+        rise = step * 0.5 * (1.0 - np.cos(math.pi * t / duration))
+        return p0 + rise[:, None] * np.array([0.0, 0.0, 1.0])
+
+    control = _plan_through(along, duration, time, config.knot_span).control_points
+    control[:3] = p0
+    return _local_plan(control, config.knot_span, time, "vertical")
+
+
 # --------------------------------------------------------------------------- state machine
 
 
@@ -490,6 +619,7 @@ def decide_flight(
     radius: float,
     deceleration: float,
     config: FlightSafetyConfig = FlightSafetyConfig(),  # noqa: B008
+    propose_detours: Callable[[Sequence[float]], Sequence[LocalPlan]] | None = None,
 ) -> FlightDecision:
     """One planning step at ``time``: f_theta's plan (``propose()``) if the check finds
     it clear, else the recovery the module docstring describes.
@@ -501,14 +631,31 @@ def decide_flight(
         view: the current depth image.
         radius: the body sphere (m); ``config.margin`` is added.
         deceleration: m/s^2 of the braking plan (the controller's acceleration limit).
+        propose_detours: f_theta's plans to the local goal turned by each of the angles
+            (rad, about z; ``config.detour_angles``); None: no detours.
     """
     proposal = propose()
     if not config.check:
         return FlightDecision(proposal, FlightBranch.NETWORK, FlightDeploymentState(), math.nan)
     checked_radius = radius + config.margin
-    collision = plan_collision_time(proposal, time, view, checked_radius, config)
+    clearance = math.inf
+    if config.escape_tolerance is not None:
+        clearance = body_clearance(position, view, checked_radius, config)
+
+    def clear(plan: LocalPlan, check_config: FlightSafetyConfig = config) -> bool:
+        return math.isinf(
+            plan_collision_time(plan, time, view, checked_radius, check_config, clearance)
+        )
+
+    collision = plan_collision_time(proposal, time, view, checked_radius, config, clearance)
     if math.isinf(collision):
         return FlightDecision(proposal, FlightBranch.NETWORK, FlightDeploymentState(), collision)
+    if config.detour_angles and propose_detours is not None:
+        for detour in propose_detours(config.detour_angles):
+            if clear(detour):
+                return FlightDecision(
+                    detour, FlightBranch.DETOUR, FlightDeploymentState(), collision
+                )
 
     def finish(plan: LocalPlan, branch: FlightBranch, mode: FlightMode, sign: float):
         return FlightDecision(plan, branch, FlightDeploymentState(mode, sign, plan), collision)
@@ -521,18 +668,30 @@ def decide_flight(
     if mode == FlightMode.STOPPING and speed > config.stop_speed:
         return finish(recovery, FlightBranch.STOP, mode, sign)
     if mode == FlightMode.TURNING and time < recovery.end_time:
-        branch = FlightBranch.BACK if recovery.reason == "back" else FlightBranch.TURN
-        return finish(recovery, branch, mode, sign)
+        return finish(
+            recovery, _RECOVERY_BRANCHES.get(recovery.reason, FlightBranch.TURN), mode, sign
+        )
     # At rest (or an arc done): the next arc, toward the kept side first.
     for side in (sign, -sign):
         arc = arc_plan(position, yaw, side, time, config)
-        if math.isinf(plan_collision_time(arc, time, view, checked_radius, config)):
+        if clear(arc):
             return finish(arc, FlightBranch.TURN, FlightMode.TURNING, side)
-    # Behind the camera only the remembered images tell what is there.
-    back = arc_plan(position, yaw + math.pi, sign, time, config)
-    back = _local_plan(back.control_points, back.knot_span, back.start_time, "back")
+    # Behind the camera, above and below it only the remembered images tell what is there.
     unseen_ok = dataclasses.replace(config, require_seen=False)
-    if math.isinf(plan_collision_time(back, time, view, checked_radius, unseen_ok)):
-        return finish(back, FlightBranch.BACK, FlightMode.TURNING, sign)
+    for side in (sign, -sign) if config.back_both_sides else (sign,):
+        back = arc_plan(position, yaw + math.pi, side, time, config)
+        back = _local_plan(back.control_points, back.knot_span, back.start_time, "back")
+        if clear(back, unseen_ok):
+            return finish(back, FlightBranch.BACK, FlightMode.TURNING, sign)
+    if config.vertical_step is not None:
+        toward_goal = 1.0 if goal[2] >= position[2] else -1.0
+        for direction in (toward_goal, -toward_goal):
+            step = vertical_plan(position, direction * config.vertical_step, time, config)
+            if clear(step, unseen_ok):
+                return finish(step, FlightBranch.VERTICAL, FlightMode.TURNING, sign)
     hold = _local_plan(np.repeat(position[None], 4, axis=0), config.knot_span, time, "hold")
     return finish(hold, FlightBranch.HOLD, FlightMode.STOPPING, sign)
+
+
+# The branch a recovery plan being flown counts in, by its reason.
+_RECOVERY_BRANCHES = {"back": FlightBranch.BACK, "vertical": FlightBranch.VERTICAL}
