@@ -12,9 +12,11 @@ recovery, exactly what its periodic update does. Both are CPU times of this thre
 (``time.thread_time``: other processes on the shared machine do not count), on one core
 (torch, numpy and CasADi set to one thread).
 
-``--weights`` picks the LfLH network (default the shipped ``quadrotor-2.0``; if it is not
-shipped, a randomly initialised network of the default configuration, which costs the
-same per query; the check's cost then reflects that network's plans).
+``--deployment`` picks its deployment preset (default ``full``: detours cost a batched
+query and their checks). ``--weights`` picks the LfLH network (default the shipped
+``quadrotor-2.0``; if it is not shipped, a randomly initialised network of the default
+configuration, which costs the same per query; the check's cost then reflects that
+network's plans).
 
 Run: ``python benchmarks/bench_uav_planning_cost.py [--seconds 20] [--seed 100]``.
 """
@@ -40,17 +42,24 @@ from lflh_drake.diagrams.closed_loop_uav import TrialSettings, run_trial  # noqa
 from lflh_drake.planner.depth_planner import DepthPlanner  # noqa: E402
 from lflh_drake.systems.depth_lflh_planner import DepthLfLHPlanner  # noqa: E402
 from lflh_drake.systems.ego_planner_system import EgoPlannerSystem  # noqa: E402
-from lflh_drake.uav.safety import FlightBranch  # noqa: E402
+from lflh_drake.uav.safety import (  # noqa: E402
+    DEFAULT_FLIGHT_DEPLOYMENT,
+    FLIGHT_DEPLOYMENT_PRESETS,
+    FlightBranch,
+    flight_deployment,
+)
 
 TARGET_RATIO = 20.0  # the issue's: f_theta with its check >= 20 x cheaper per step
 
 
-def _lflh_planner(weights: str) -> tuple[DepthLfLHPlanner, str]:
+def _lflh_planner(weights: str, deployment: str) -> tuple[DepthLfLHPlanner, str]:
+    safety = flight_deployment(deployment)
     try:
-        return DepthLfLHPlanner.from_weights(weights), weights
+        return DepthLfLHPlanner.from_weights(weights, safety=safety), weights
     except FileNotFoundError:
         torch.manual_seed(0)
-        return DepthLfLHPlanner(DepthPlanner()), f"random weights ({weights} is not shipped)"
+        planner = DepthLfLHPlanner(DepthPlanner(), safety=safety)
+        return planner, f"random weights ({weights} is not shipped)"
 
 
 def main() -> None:
@@ -58,11 +67,17 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds flown")
     parser.add_argument("--seed", type=int, default=100, help="the trial's seed (forest, goals)")
     parser.add_argument("--weights", default="quadrotor-2.0")
+    parser.add_argument(
+        "--deployment",
+        default=DEFAULT_FLIGHT_DEPLOYMENT,
+        choices=list(FLIGHT_DEPLOYMENT_PRESETS),
+        help="the LfLH planner's deployment preset",
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     settings = TrialSettings(seed=args.seed, planner="ego", max_minutes=args.seconds / 60.0)
     obstacles = settings.load_forest().obstacles
-    shadow, label = _lflh_planner(args.weights)
+    shadow, label = _lflh_planner(args.weights, args.deployment)
     shadow_context = shadow.CreateDefaultContext()
     camera = shadow.camera
     ego_fusion: list[float] = []
@@ -70,16 +85,17 @@ def main() -> None:
     lflh_steps: list[float] = []
     lflh_network: list[float] = []
     branches: list[int] = []
-    propose = shadow.propose
+    # Every f_theta query (the plan to the goal, and the detours') goes through this.
+    propose_turned = shadow.propose_turned
 
-    def timed_propose(context):  # noqa: ANN001, ANN202
+    def timed_propose(context, angles):  # noqa: ANN001, ANN202
         started = time.thread_time()
         try:
-            return propose(context)
+            return propose_turned(context, angles)
         finally:
             lflh_network[-1] += time.thread_time() - started
 
-    shadow.propose = timed_propose
+    shadow.propose_turned = timed_propose
     fuse, replan = EgoPlannerSystem._fuse, EgoPlannerSystem._replan
 
     @functools.wraps(fuse)

@@ -30,6 +30,13 @@ f_theta is asked at every step, also while braking or turning, so the first clea
 ends a recovery. :func:`decide_flight` is the whole state machine; the system that
 calls it is :class:`lflh_drake.systems.depth_lflh_planner.DepthLfLHPlanner`.
 
+:data:`FLIGHT_DEPLOYMENT_PRESETS` names three deployments (``lflh uav evaluate
+--deployment``): ``network`` (f_theta alone), ``authors`` (the steps above) and ``full``,
+which adds, where the ``authors`` flights hovered for good: f_theta's plans to turned
+local goals before braking (``DETOUR``), the escape of a body already inside the checked
+radius (:func:`plan_collision_time`), the back-off arc to both sides and vertical steps
+(:func:`vertical_plan`, ``VERTICAL``) before ``HOLD``.
+
 Units: m, s, rad; positions and points in W.
 """
 
