@@ -33,7 +33,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -89,10 +89,12 @@ def lflh_planner(
     wiring: PlannerWiring,
     weights: str = DEFAULT_LFLH_WEIGHTS,
     deployment: str = DEFAULT_FLIGHT_DEPLOYMENT,
+    deployment_overrides: Mapping | None = None,
 ) -> OutputPort:
     """The learned planner f_theta (:class:`DepthLfLHPlanner`, ``weights`` a file or a
     shipped name, deployed as the ``deployment`` preset of
-    :data:`~lflh_drake.uav.safety.FLIGHT_DEPLOYMENT_PRESETS`) on its own depth camera, of
+    :data:`~lflh_drake.uav.safety.FLIGHT_DEPLOYMENT_PRESETS` with the
+    ``deployment_overrides`` of its fields) on its own depth camera, of
     the preset its network was trained on, rendering the forest at the camera's rate;
     each frame is checked at the camera pose it was taken from."""
     from lflh_drake.systems.depth_lflh_planner import DepthLfLHPlanner  # torch: only here
@@ -100,7 +102,9 @@ def lflh_planner(
     planner = wiring.builder.AddNamedSystem(
         "lflh_planner",
         DepthLfLHPlanner.from_weights(
-            weights, robot=wiring.quadrotor, safety=flight_deployment(deployment)
+            weights,
+            robot=wiring.quadrotor,
+            safety=flight_deployment(deployment, deployment_overrides or None),
         ),
     )
     camera = wiring.builder.AddNamedSystem(
@@ -123,11 +127,14 @@ EVALUATION_PLANNERS: dict[str, PlannerFactory] = {
 
 
 def evaluation_planner(
-    name: str, weights: str | None = None, deployment: str | None = None
+    name: str,
+    weights: str | None = None,
+    deployment: str | None = None,
+    deployment_overrides: Mapping | None = None,
 ) -> PlannerFactory:
-    """The factory of ``--planner name`` (``weights``, ``deployment``: the LfLH planner's,
-    default :data:`DEFAULT_LFLH_WEIGHTS` and ``full``); a picklable module-level
-    callable."""
+    """The factory of ``--planner name`` (``weights``, ``deployment`` and its field
+    overrides: the LfLH planner's, default :data:`DEFAULT_LFLH_WEIGHTS` and ``full``); a
+    picklable module-level callable."""
     if name not in EVALUATION_PLANNERS:
         raise ValueError(f"unknown planner '{name}', expected one of {sorted(EVALUATION_PLANNERS)}")
     if name == "lflh":
@@ -135,6 +142,7 @@ def evaluation_planner(
             lflh_planner,
             weights=weights or DEFAULT_LFLH_WEIGHTS,
             deployment=deployment or DEFAULT_FLIGHT_DEPLOYMENT,
+            deployment_overrides=dict(deployment_overrides or {}),
         )
     return EVALUATION_PLANNERS[name]
 
@@ -149,6 +157,8 @@ class TrialSettings:
     planner: str = "ego"
     weights: str | None = None
     deployment: str | None = None  # the LfLH planner's preset (None: full)
+    # (field, value) pairs overriding the preset's FlightSafetyConfig
+    deployment_overrides: tuple = ()
     max_minutes: float = 20.0
     goal_tolerance: float = GOAL_TOLERANCE
     goal_separation: float = GOAL_SEPARATION
@@ -421,7 +431,10 @@ def run_trial(
     )
     if planner_factory is None:
         planner_factory = evaluation_planner(
-            settings.planner, settings.weights, settings.deployment
+            settings.planner,
+            settings.weights,
+            settings.deployment,
+            dict(settings.deployment_overrides),
         )
     meshcat = None
     if record_html is not None:

@@ -1,6 +1,7 @@
 """DepthLfLHPlanner: ports, inputs in the plan frame and its output against hand
 computation, bad images, and a short closed-loop flight with an untrained network."""
 
+import dataclasses
 import functools
 import math
 
@@ -13,7 +14,12 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from lflh_drake.diagrams.closed_loop_uav import TrialSettings, lflh_planner, run_trial
+from lflh_drake.diagrams.closed_loop_uav import (
+    TrialSettings,
+    evaluation_planner,
+    lflh_planner,
+    run_trial,
+)
 from lflh_drake.diagrams.uav_collection import PlannerWiring
 from lflh_drake.forests import Forest, generate_forest, save_forest
 from lflh_drake.forests.generator import ForestConfig
@@ -25,7 +31,12 @@ from lflh_drake.planner.depth_planner import (
 )
 from lflh_drake.robots import QUADROTOR
 from lflh_drake.systems.depth_lflh_planner import DepthLfLHPlanner, network_inputs
-from lflh_drake.uav.safety import FLIGHT_BRANCH_SHARE_COLUMNS, FlightBranch, FlightSafetyConfig
+from lflh_drake.uav.safety import (
+    FLIGHT_BRANCH_SHARE_COLUMNS,
+    FlightBranch,
+    FlightSafetyConfig,
+    flight_deployment,
+)
 
 CONFIG = DepthPlannerConfig()
 
@@ -193,6 +204,26 @@ def test_the_factory_takes_its_camera_from_the_network(tmp_path):
     camera = next(s for s in builder.GetSystems() if s.get_name() == "depth_camera")
     assert (camera.camera.width, camera.camera.height) == (64, 48)
     assert reference.get_name() == "reference"
+    planner = next(s for s in builder.GetSystems() if s.get_name() == "lflh_planner")
+    assert planner.safety == flight_deployment("full")  # the default deployment
+
+
+def test_the_factory_deploys_the_preset_with_its_overrides(tmp_path):
+    path = tmp_path / "planner.pt"
+    save_depth_planner(path, DepthPlanner(CONFIG), {})
+    forest = Forest(
+        pillars=np.zeros((0, 5)),
+        rings=np.zeros((0, 7)),
+        bounds=(-5.0, 5.0, -5.0, 5.0, 3.0),
+        start=(0.0, 0.0, 1.0),
+    )
+    builder = DiagramBuilder()
+    state = builder.AddSystem(ConstantVectorSource(np.zeros(12))).get_output_port()
+    goal = builder.AddSystem(ConstantVectorSource(np.array([4.0, 0.0, 1.0]))).get_output_port()
+    factory = evaluation_planner("lflh", str(path), "authors", {"blind_reach": 0.3})
+    factory(PlannerWiring(builder, state, goal, forest, QUADROTOR, 0))
+    planner = next(s for s in builder.GetSystems() if s.get_name() == "lflh_planner")
+    assert planner.safety == dataclasses.replace(flight_deployment("authors"), blind_reach=0.3)
 
 
 @pytest.fixture(scope="module")

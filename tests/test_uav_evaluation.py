@@ -420,6 +420,10 @@ def test_bad_input_exits_2_with_one_line(small_forest_file, tmp_path, capsys):
             ["--planner", "ego", "--deployment", "authors"],
             "--deployment applies to --planner lflh only",
         ),
+        (
+            ["--planner", "oracle", "--deployment-config", str(tmp_path / "d.json")],
+            "--deployment-config applies to --planner lflh only",
+        ),
         (["--planner", "oracle", "--forest", str(tmp_path / "none.npz")], "no such forest"),
         (["--planner", "oracle", "--forest", "lflh", "--max-minutes", "0"], "max_minutes"),
     ):

@@ -425,3 +425,24 @@ def test_deployment_presets():
         FlightSafetyConfig(detour_angles=(0.0,))
     with pytest.raises(ValueError, match="escape_tolerance must be > 0 or None"):
         FlightSafetyConfig(escape_tolerance=0.0)
+
+
+def test_deployment_overrides_from_a_mapping_or_a_file(tmp_path):
+    got = flight_deployment("full", {"blind_reach": 0.3, "check_stride": 1, "vertical_step": None})
+    assert got.blind_reach == 0.3 and got.check_stride == 1 and got.vertical_step is None
+    assert got.detour_angles == FLIGHT_DEPLOYMENT_PRESETS["full"].detour_angles
+    path = tmp_path / "d.toml"
+    path.write_text("detour_angles = [0.5, -0.5]\nescape_tolerance = 0.01\n")
+    got = flight_deployment("authors", path)
+    assert got.detour_angles == (0.5, -0.5) and got.escape_tolerance == 0.01
+    for overrides, message in (
+        ({"blind": 0.3}, "unknown FlightSafetyConfig field 'blind'"),
+        ({"check_stride": 1.5}, "field 'check_stride' must be an integer"),
+        ({"horizon": None}, "field 'horizon' must be a number"),
+        ({"horizon": -1.0}, "deployment_config: FlightSafetyConfig.horizon must be > 0"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            flight_deployment("full", overrides)
+    path.write_text("not toml [")
+    with pytest.raises(ValueError, match="d.toml: not valid .toml"):
+        flight_deployment("full", path)

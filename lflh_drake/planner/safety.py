@@ -212,10 +212,12 @@ class DeploymentConfigError(ValueError):
     """A bad ``--deployment`` preset or ``--deployment-config`` file: a one-line message."""
 
 
-def read_deployment_overrides(path: str | Path) -> dict:
-    """The ``SafetyConfig`` field overrides in a ``.json`` or ``.toml`` file (a flat table
-    of field = value), checked against the fields."""
+def read_deployment_overrides(path: str | Path, config_type: type | None = None) -> dict:
+    """The deployment config field overrides in a ``.json`` or ``.toml`` file (a flat
+    table of field = value), checked against the fields of ``config_type`` (a frozen
+    dataclass; default :class:`SafetyConfig`, the Jackal's)."""
     path = Path(path)
+    config_type = config_type or SafetyConfig
     try:
         text = path.read_text()
     except OSError as error:
@@ -232,44 +234,48 @@ def read_deployment_overrides(path: str | Path) -> dict:
             f"{path}: not valid {path.suffix or 'JSON'} ({error})"
         ) from None
     if not isinstance(overrides, dict):
-        raise DeploymentConfigError(f"{path}: expected a table of SafetyConfig fields")
-    _coerce_overrides(overrides, str(path))
+        raise DeploymentConfigError(f"{path}: expected a table of {config_type.__name__} fields")
+    _coerce_overrides(overrides, str(path), config_type)
     return overrides
 
 
-def _coerce_overrides(overrides: Mapping, source: str) -> dict:
-    fields = {f.name: f for f in dataclasses.fields(SafetyConfig)}
-    defaults = SafetyConfig()
+def _coerce_overrides(overrides: Mapping, source: str, config_type: type | None = None) -> dict:
+    """``overrides`` checked against ``config_type``'s fields (by each field's declared
+    type: bool, int, a number, a tuple of numbers, or any of those or null)."""
+    config_type = config_type or SafetyConfig
+    fields = {f.name: f for f in dataclasses.fields(config_type)}
     coerced = {}
     for name, value in overrides.items():
         if name not in fields:
             raise DeploymentConfigError(
-                f"{source}: unknown SafetyConfig field {name!r}; expected one of "
+                f"{source}: unknown {config_type.__name__} field {name!r}; expected one of "
                 f"{', '.join(sorted(fields))}"
             )
-        default = getattr(defaults, name)
-        if isinstance(default, bool):
-            ok = isinstance(value, bool)
-            expected = "true or false"
-        elif isinstance(default, tuple):
+        declared = str(fields[name].type)
+        nullable = "None" in declared
+        if value is None and nullable:
+            coerced[name] = None
+            continue
+        if declared.startswith("bool"):
+            ok, expected = isinstance(value, bool), "true or false"
+        elif declared.startswith("tuple"):
             ok = isinstance(value, list | tuple) and all(
                 isinstance(v, int | float) and not isinstance(v, bool) for v in value
             )
             value = tuple(float(v) for v in value) if ok else value
             expected = "a list of numbers"
-        elif name == "goal_sight_half_width":
-            ok = value is None or (isinstance(value, int | float) and not isinstance(value, bool))
-            expected = "a number or null"
+        elif declared.startswith("int"):
+            ok, expected = isinstance(value, int) and not isinstance(value, bool), "an integer"
         else:
             ok = isinstance(value, int | float) and not isinstance(value, bool)
             expected = "a number"
+            value = float(value) if ok else value
         if not ok:
+            expected += " or null" if nullable else ""
             raise DeploymentConfigError(
                 f"{source}: field {name!r} must be {expected}, got {value!r}"
             )
-        coerced[name] = (
-            float(value) if isinstance(value, int) and not isinstance(value, bool) else value
-        )
+        coerced[name] = value
     return coerced
 
 

@@ -41,9 +41,10 @@ import argparse
 import dataclasses
 import hashlib
 import math
+import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -160,6 +161,7 @@ _IDENTITY_KEYS = (
     "planner",
     "weights",
     "deployment",
+    "deployment_config",
     "forest",
     "forest_sha256",
     "seed",
@@ -374,7 +376,10 @@ def _check_planner(template, planner_factory: Callable | None) -> None:
 
     forest = template.load_forest()
     factory = planner_factory or evaluation_planner(
-        template.planner, template.weights, template.deployment
+        template.planner,
+        template.weights,
+        template.deployment,
+        dict(template.deployment_overrides),
     )
     try:
         build_closed_loop_uav(forest, np.array([forest.start]), factory, robot=template.quadrotor)
@@ -396,6 +401,7 @@ def evaluate_uav(
     workers: int = 1,
     weights: str | None = None,
     deployment: str | None = None,
+    deployment_config: str | os.PathLike | Mapping | None = None,
     record: bool = False,
     progress: bool = True,
     planner_factory: Callable | None = None,
@@ -416,6 +422,8 @@ def evaluate_uav(
         deployment: how the LfLH planner is deployed, a preset of
             :data:`~lflh_drake.uav.safety.FLIGHT_DEPLOYMENT_PRESETS` (``--planner lflh``
             only; default ``full``).
+        deployment_config: ``FlightSafetyConfig`` field overrides of that preset: a
+            ``.json`` / ``.toml`` file or a mapping (``--deployment-config``).
         record: write a Meshcat replay of every trial under ``out_dir/replays``.
         planner_factory: a custom planner, a picklable module-level
             :data:`~lflh_drake.diagrams.uav_collection.PlannerFactory`.
@@ -447,6 +455,7 @@ def evaluate_uav(
         raise UavEvaluationError(
             f"--deployment {deployment!r}: expected one of {', '.join(FLIGHT_DEPLOYMENT_PRESETS)}"
         )
+    overrides = _deployment_overrides(deployment, deployment_config)
     forest_name, forest_sha256 = _forest_identity(forest)
     try:
         template = TrialSettings(
@@ -455,6 +464,7 @@ def evaluate_uav(
             planner=planner,
             weights=weights,
             deployment=deployment,
+            deployment_overrides=tuple(overrides.items()),
             max_minutes=max_minutes,
         )
     except ValueError as error:
@@ -466,6 +476,7 @@ def evaluate_uav(
         "planner": planner if planner_factory is None else runs.qualified_name(planner_factory),
         "weights": weights,
         "deployment": deployment,
+        "deployment_config": overrides or None,
         "forest": forest_name,
         "forest_sha256": forest_sha256,
         "seed": seed,
@@ -516,6 +527,29 @@ def evaluate_uav(
     return summary
 
 
+def _deployment_overrides(
+    deployment: str | None, config: str | os.PathLike | Mapping | None
+) -> dict:
+    """The checked ``FlightSafetyConfig`` overrides of ``--deployment-config``, as JSON
+    values (the fields that differ from the preset; tuples as lists); {} without one."""
+    from lflh_drake.uav.safety import flight_deployment
+
+    if config is None:
+        return {}
+    if deployment is None:
+        raise UavEvaluationError("--deployment-config applies to --planner lflh only")
+    try:
+        resolved = flight_deployment(deployment, config)
+    except ValueError as error:
+        raise UavEvaluationError(str(error)) from None
+    preset = FLIGHT_DEPLOYMENT_PRESETS[deployment]
+    return {
+        field.name: list(value) if isinstance(value, tuple) else value
+        for field in dataclasses.fields(resolved)
+        if (value := getattr(resolved, field.name)) != getattr(preset, field.name)
+    }
+
+
 # --------------------------------------------------------------------------- command line
 
 
@@ -561,6 +595,7 @@ def run_uav_evaluate(args: argparse.Namespace) -> int:
             workers=args.workers,
             weights=args.weights,
             deployment=args.deployment,
+            deployment_config=args.deployment_config,
             record=args.record,
             progress=not args.quiet,
         )
@@ -612,6 +647,12 @@ def add_evaluate_parser(uav_verbs: argparse._SubParsersAction) -> argparse.Argum
         "paper's check, stop and turning arcs) or full (with f_theta's detours, the escape "
         f"from the margin and more recoveries; the default for --planner lflh: "
         f"{DEFAULT_FLIGHT_DEPLOYMENT})",
+    )
+    parser.add_argument(
+        "--deployment-config",
+        default=None,
+        metavar="FILE",
+        help="a .json or .toml table of FlightSafetyConfig fields overriding the preset",
     )
     parser.add_argument(
         "--forest",

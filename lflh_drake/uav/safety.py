@@ -44,7 +44,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import TYPE_CHECKING
@@ -216,13 +217,31 @@ FLIGHT_DEPLOYMENT_PRESETS: dict[str, FlightSafetyConfig] = {
 DEFAULT_FLIGHT_DEPLOYMENT = "full"
 
 
-def flight_deployment(preset: str) -> FlightSafetyConfig:
-    """The :class:`FlightSafetyConfig` of a preset of :data:`FLIGHT_DEPLOYMENT_PRESETS`."""
+def flight_deployment(
+    preset: str, overrides: Mapping | str | os.PathLike | None = None
+) -> FlightSafetyConfig:
+    """The :class:`FlightSafetyConfig` of a preset of :data:`FLIGHT_DEPLOYMENT_PRESETS`
+    with ``overrides``: field -> value, or a ``.json`` / ``.toml`` file of them
+    (``--deployment-config``). Bad input raises a ValueError naming the field."""
+    from lflh_drake.planner.safety import _coerce_overrides, read_deployment_overrides
+
     if preset not in FLIGHT_DEPLOYMENT_PRESETS:
         raise ValueError(
             f"unknown deployment {preset!r}; expected one of {', '.join(FLIGHT_DEPLOYMENT_PRESETS)}"
         )
-    return FLIGHT_DEPLOYMENT_PRESETS[preset]
+    if overrides is None:
+        return FLIGHT_DEPLOYMENT_PRESETS[preset]
+    if isinstance(overrides, Mapping):
+        source = "deployment_config"
+        fields = _coerce_overrides(overrides, source, FlightSafetyConfig)
+    else:
+        source = str(overrides)
+        fields = read_deployment_overrides(overrides, FlightSafetyConfig)
+        fields = _coerce_overrides(fields, source, FlightSafetyConfig)
+    try:
+        return dataclasses.replace(FLIGHT_DEPLOYMENT_PRESETS[preset], **fields)
+    except ValueError as error:
+        raise ValueError(f"{source}: {error}") from None
 
 
 @dataclass(frozen=True)
