@@ -205,9 +205,10 @@ FLIGHT_DEPLOYMENT_PRESETS: dict[str, FlightSafetyConfig] = {
     "authors": FlightSafetyConfig(),
     # f_theta's detours to local goals 30 and 60 deg off, the escape from inside the
     # margin, both back-off arcs and 0.4 m vertical steps before hovering. Measured on
-    # the lflh forests of seeds 100-107 (5 minutes each; never the reported 0-9): with
-    # the check's blind_reach at 0.3 m it flew 9 % farther but came within 1 mm of a
-    # pillar, so blind_reach stays 0.05 m (README, "Deployment presets").
+    # the lflh forests of seeds 100-107 (5 minutes each; never the reported 0-9). With
+    # the check's blind_reach at 0.3 m it flew 17 % farther, but a blind zone is space
+    # the check accepts unseen, and it came within 1 mm of a pillar (6 mm at 0.05 m):
+    # blind_reach stays 0.05 m (README, "Deployment presets").
     "full": FlightSafetyConfig(
         detour_angles=tuple(float(np.deg2rad(a)) for a in (30.0, -30.0, 60.0, -60.0)),
         escape_tolerance=0.005,
