@@ -431,3 +431,34 @@ def test_bad_input_exits_2_with_one_line(small_forest_file, tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert message in err and len(err.splitlines()) == 1
     assert not (tmp_path / "e" / "results.csv").exists()
+
+
+def test_the_lflh_deployment_and_its_overrides_are_recorded(small_forest_file, tmp_path):
+    import torch
+
+    from lflh_drake.planner.depth_planner import DepthPlanner, save_depth_planner
+
+    torch.manual_seed(0)
+    weights = tmp_path / "random.pt"
+    save_depth_planner(weights, DepthPlanner(), {"note": "untrained"})
+    options = dict(
+        planner="lflh",
+        weights=str(weights),
+        forest=str(small_forest_file),
+        trials=1,
+        out_dir=tmp_path / "e",
+        max_minutes=0.01,
+        deployment="authors",
+        progress=False,
+    )
+    evaluate_uav(**options, deployment_config={"blind_reach": 0.3})
+    settings = json.loads((tmp_path / "e" / "settings.json").read_text())
+    assert settings["deployment"] == "authors"
+    assert settings["deployment_config"] == {"blind_reach": 0.3}
+    assert settings["deployment_resolved"]["blind_reach"] == 0.3
+    assert settings["deployment_resolved"]["detour_angles"] == []  # the authors preset
+    # Other overrides are other trials: refused in the same folder.
+    with pytest.raises(UavEvaluationError, match="deployment_config"):
+        evaluate_uav(**options, deployment_config={"blind_reach": 0.2})
+    with pytest.raises(UavEvaluationError, match="unknown FlightSafetyConfig field 'blind'"):
+        evaluate_uav(**{**options, "out_dir": tmp_path / "f"}, deployment_config={"blind": 1.0})

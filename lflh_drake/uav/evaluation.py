@@ -56,6 +56,7 @@ from lflh_drake.uav.safety import (
     DEFAULT_FLIGHT_DEPLOYMENT,
     FLIGHT_BRANCH_SHARE_COLUMNS,
     FLIGHT_DEPLOYMENT_PRESETS,
+    flight_deployment,
 )
 
 RESULT_COLUMNS = (
@@ -477,6 +478,13 @@ def evaluate_uav(
         "weights": weights,
         "deployment": deployment,
         "deployment_config": overrides or None,
+        # What the preset meant when these trials ran (presets can change between
+        # versions; not an identity key, so that older folders still resume).
+        "deployment_resolved": (
+            dataclasses.asdict(flight_deployment(deployment, overrides or None))
+            if deployment is not None
+            else None
+        ),
         "forest": forest_name,
         "forest_sha256": forest_sha256,
         "seed": seed,
@@ -532,8 +540,6 @@ def _deployment_overrides(
 ) -> dict:
     """The checked ``FlightSafetyConfig`` overrides of ``--deployment-config``, as JSON
     values (the fields that differ from the preset; tuples as lists); {} without one."""
-    from lflh_drake.uav.safety import flight_deployment
-
     if config is None:
         return {}
     if deployment is None:
