@@ -1,13 +1,19 @@
 """Depth training data of the quadrotor: attitude, clearance, rendering, the whole command."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
 from lflh_drake.cli import main
-from lflh_drake.datasets.quadrotor import QuadrotorPlanDataset, save_quadrotor_plans
+from lflh_drake.datasets import PlanFileError
+from lflh_drake.datasets.quadrotor import (
+    QuadrotorPlanDataset,
+    cut_quadrotor_plans,
+    save_quadrotor_plans,
+)
 from lflh_drake.geometry3d import Obstacles3D, sphere_clearance
 from lflh_drake.planner.depth_planner import DepthPlannerConfig
 from lflh_drake.robots import QUADROTOR
@@ -15,6 +21,7 @@ from lflh_drake.uav.synthesis import (
     UavSynthesisConfig,
     body_attitude,
     camera_pose_in_plan_frame,
+    future_positions,
     local_goals,
     plan_angular_velocity,
     synthesize_plan,
@@ -145,6 +152,114 @@ def test_local_goal_lies_toward_the_flight_goal_as_deployment_computes_it():
     np.testing.assert_allclose(local_goals(no_goals, UavSynthesisConfig()), along_plan)
 
 
+def yawed_flight(yaw: float = np.pi / 3) -> QuadrotorPlanDataset:
+    """A random-policy flight (no goals) of 4 s in W: 1 m/s along +x for 2 s, then 2 m/s
+    along +y, climbing 0.25 m/s throughout; plans start at 0.5 s and 1.5 s with the body
+    yawed by ``yaw``."""
+    times = np.arange(801) * DT
+    trajectory = np.zeros((801, 10))
+    trajectory[:, 0] = np.minimum(times, 2.0)
+    trajectory[:, 1] = 2.0 * np.maximum(times - 2.0, 0.0)
+    trajectory[:, 2] = 1.5 + 0.25 * times
+    trajectory[:, 9] = yaw
+    plans = np.stack([straight_plan((1.0, 0.0, 0.0))] * 2)
+    return QuadrotorPlanDataset(
+        plans=plans,
+        dt=DT,
+        max_speed=2.0,
+        seed=0,
+        policy="random",
+        start_times=np.array([0.5, 1.5]),
+        trajectory=trajectory,
+        times=times,
+        segments=np.array([[0, 801]]),
+    )
+
+
+def test_future_goal_points_where_the_flight_was_horizon_later_in_the_yawed_plan_frame():
+    yaw = np.pi / 3
+    dataset = yawed_flight(yaw)
+    config = UavSynthesisConfig(local_goal="future", future_horizon=3.0)
+    # By hand in W: from (0.5, 0, 1.625) at 0.5 s to (2, 3, 2.375) at 3.5 s, and from
+    # (1.5, 0, 1.875) at 1.5 s to the flight's end (2, 4, 2.5) at 4 s (clipped, not 4.5 s).
+    offsets_W = np.array([[1.5, 3.0, 0.75], [0.5, 4.0, 0.625]])
+    # P is yawed by pi/3: x_P = cos x_W + sin y_W, y_P = -sin x_W + cos y_W.
+    c, s = np.cos(yaw), np.sin(yaw)
+    offsets_P = np.column_stack(
+        [c * offsets_W[:, 0] + s * offsets_W[:, 1], -s * offsets_W[:, 0] + c * offsets_W[:, 1]]
+    )
+    offsets_P = np.column_stack([offsets_P, offsets_W[:, 2]])
+    np.testing.assert_allclose(future_positions(dataset, 3.0), offsets_P, atol=1e-9)
+    # The local goal lies 5 m along that line, or at the point itself where nearer (the
+    # first: |offset| = 3.44 m), as for a flight's goal.
+    goals = local_goals(dataset, config)
+    np.testing.assert_allclose(goals[0], offsets_P[0], atol=1e-9)
+    far = future_positions(dataset, 3.0) * 2.0
+    trajectory = dataset.trajectory.copy()
+    trajectory[:, :3] *= 2.0  # twice as far: now beyond 5 m
+    goals = local_goals(replace(dataset, trajectory=trajectory), config)
+    np.testing.assert_allclose(goals, 5.0 * far / np.linalg.norm(far, axis=1)[:, None], atol=1e-9)
+    # "flight" and "plan" are untouched: without goals both lie along the plan.
+    along_plan = local_goals(dataset, UavSynthesisConfig(local_goal="plan"))
+    np.testing.assert_allclose(local_goals(dataset, UavSynthesisConfig()), along_plan)
+    np.testing.assert_allclose(along_plan, [[2.495, 0.0, 0.0]] * 2, atol=1e-9)
+
+
+def test_future_position_at_a_plans_own_length_is_its_last_point():
+    """Plans cut from a curving, turning flight by the collector's cutter end where the
+    flight was (N - 1) dt after their start: the same frame P."""
+    times = np.arange(1500) * DT
+    heading = 0.4 * times + 0.3  # the body turns 0.4 rad/s
+    trajectory = np.zeros((1500, 10))
+    trajectory[:, 0] = np.cumsum(1.5 * np.cos(heading)) * DT
+    trajectory[:, 1] = np.cumsum(1.5 * np.sin(heading)) * DT
+    trajectory[:, 2] = 1.0 + 0.3 * np.sin(times)
+    trajectory[:, 9] = heading
+    plans, starts = cut_quadrotor_plans(trajectory, stride=250)
+    dataset = QuadrotorPlanDataset(
+        plans=plans,
+        dt=DT,
+        max_speed=2.0,
+        seed=0,
+        policy="random",
+        start_times=times[starts],
+        trajectory=trajectory,
+        times=times,
+    )
+    future = future_positions(dataset, (plans.shape[1] - 1) * DT)
+    np.testing.assert_allclose(future, plans[:, -1, :3], atol=1e-9)
+    assert np.abs(plans[:, -1, 1]).max() > 0.5  # the turn shows in P
+
+
+def test_future_goal_is_clipped_at_the_end_of_the_plans_flight_segment():
+    # A collision at 2.5 s (row 500) ends the first segment; the second starts at row 500.
+    dataset = replace(
+        yawed_flight(0.0),
+        segments=np.array([[0, 500], [500, 801]]),
+        start_times=np.array([0.5, 2.5]),
+    )
+    future = future_positions(dataset, 3.0)
+    # 0.5 s -> the segment's last row, 2.495 s: (2, 0.99, 2.12375) - (0.5, 0, 1.625).
+    np.testing.assert_allclose(future[0], [1.5, 0.99, 0.49875], atol=1e-9)
+    # 2.5 s -> 4 s, the flight's end, in the second segment: (2, 4, 2.5) - (2, 1, 2.125).
+    np.testing.assert_allclose(future[1], [0.0, 3.0, 0.375], atol=1e-9)
+    # Without segments the whole trajectory is one flight.
+    dataset = replace(dataset, segments=None)
+    np.testing.assert_allclose(future_positions(dataset, 3.0)[0], [1.5, 3.0, 0.75], atol=1e-9)
+
+
+def test_future_goal_without_a_trajectory_or_with_a_bad_horizon_is_refused():
+    plans = np.stack([straight_plan()] * 2)
+    bare = QuadrotorPlanDataset(plans=plans, dt=DT, max_speed=2.0, seed=0, policy="random")
+    with pytest.raises(PlanFileError, match="bare.npz: local goal 'future' needs the whole"):
+        local_goals(bare, UavSynthesisConfig(local_goal="future"), "bare.npz")
+    for horizon in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="future_horizon must be > 0 s"):
+            UavSynthesisConfig(local_goal="future", future_horizon=horizon)
+    with pytest.raises(ValueError, match="local_goal must be one of flight, plan, future"):
+        UavSynthesisConfig(local_goal="later")
+
+
 @pytest.fixture(scope="module")
 def tiny_inputs(tmp_path_factory):
     """A plans file of straight plans and an untrained 3D hallucinator."""
@@ -190,6 +305,15 @@ def test_synthesize_command_writes_the_documented_training_set(tiny_inputs, caps
         )
         plan = plans_file[data["plan_index"][row], :, :3]
         assert sphere_clearance(plan, Obstacles3D([], [], solids)).min() >= 0.6 - 1e-5
+
+
+def test_synthesize_command_refuses_future_goals_without_a_trajectory(tiny_inputs, capsys):
+    plans = tiny_inputs / "plans.npz"  # straight plans only, no whole flight
+    argv = ["uav", "synthesize", "--plans", str(plans), "--hallucinator"]
+    argv += [str(tiny_inputs / "hallucinator.pt"), "--out", str(tiny_inputs / "future")]
+    assert main([*argv, "--local-goal", "future", "--future-horizon", "2", "--quiet"]) == 2
+    assert f"{plans}: local goal 'future' needs the whole flight" in capsys.readouterr().err
+    assert not (tiny_inputs / "future").exists()
 
 
 def test_jackal_plans_and_hallucinators_are_refused(tiny_inputs, tmp_path, capsys):

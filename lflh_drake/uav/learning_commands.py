@@ -22,6 +22,7 @@ def _synthesize(args: argparse.Namespace) -> int:
         UavSynthesisConfig(
             sets_per_plan=args.sets_per_plan,
             local_goal=args.local_goal,
+            future_horizon=args.future_horizon,
             planner=DepthPlannerConfig(local_goal_distance=goal_distance),
         ),
         workers=args.workers,
@@ -53,11 +54,19 @@ def add_synthesize_parser(uav_verbs: argparse._SubParsersAction) -> argparse.Arg
     )
     synthesize.add_argument(
         "--local-goal",
-        choices=("flight", "plan"),
+        choices=("flight", "plan", "future"),
         default="flight",
         help="flight: on the straight line to the goal the flight was heading for, as "
         "deployment computes it (plans of random flights have none: along the plan); plan: "
-        "along the plan",
+        "along the plan; future: on the straight line to where the flight was "
+        "--future-horizon s after the plan's start (hindsight goals for --policy random "
+        "flights, from the plans file's trajectory)",
+    )
+    synthesize.add_argument(
+        "--future-horizon",
+        type=float,
+        default=3.5,
+        help="s after the plan's start, for --local-goal future (clipped at the flight's end)",
     )
     synthesize.add_argument("--workers", type=int, default=2)
     synthesize.add_argument("--seed", type=int, default=0)

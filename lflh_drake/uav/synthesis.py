@@ -32,7 +32,9 @@ key                     shape            meaning
 ======================  ===============  ==============================================
 ``depth``               (S, h, w) f2     network input depth (m) from the plan's start
 ``local_goals``         (S, 3) f4        :func:`quadrotor_local_goal` toward the flight's
-                                         goal (:func:`local_goals`; P, m)
+                                         goal, or toward where the flight was
+                                         ``future_horizon`` s later (:func:`local_goals`;
+                                         P, m)
 ``velocities``          (S, 3) f4        v(0) in P (m/s)
 ``angular_velocities``  (S, 3) f4        the body's angular velocity at t = 0 in P
                                          (rad/s), from the attitude's rate
@@ -60,6 +62,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lflh_drake.datasets.common import PlanFileError
 from lflh_drake.depth_rendering import render_depth
 from lflh_drake.geometry3d import Obstacles3D, sphere_clearance
 from lflh_drake.planner.depth_planner import (
@@ -72,6 +75,7 @@ from lflh_drake.robots import QUADROTOR
 TRAINING_SET_NAME = "training_set.npz"
 _MAX_OBSTACLES = 20  # slots stored per sample (15 hallucinated + 5 random)
 _E3 = np.array([0.0, 0.0, 1.0])
+LOCAL_GOALS = ("flight", "plan", "future")
 
 
 @dataclass(frozen=True)
@@ -95,14 +99,23 @@ class UavSynthesisConfig:
     plan_stride: int = 5  # stored plan samples: every 5th, 0.025 s
     attitude_rate_step: int = 4  # samples (0.02 s) of the attitude's finite difference
     # "flight": the local goal on the straight line to the goal the flight was heading
-    # for, as deployment computes it; "plan": along the plan itself.
+    # for, as deployment computes it; "plan": along the plan itself; "future": on the
+    # straight line to where the flight was future_horizon s after the plan's start (a
+    # hindsight goal for flights without goals, --policy random: along the 2.5 s plan
+    # itself the goal would give the plan away and f_theta would not need the image).
     local_goal: str = "flight"
+    future_horizon: float = 3.5  # s, for local_goal "future"
     planner: DepthPlannerConfig = field(default_factory=DepthPlannerConfig)
 
     def __post_init__(self) -> None:
-        if self.local_goal not in ("flight", "plan"):
+        if self.local_goal not in LOCAL_GOALS:
             raise ValueError(
-                f"UavSynthesisConfig.local_goal must be 'flight' or 'plan', got {self.local_goal!r}"
+                f"UavSynthesisConfig.local_goal must be one of {', '.join(LOCAL_GOALS)}, "
+                f"got {self.local_goal!r}"
+            )
+        if not self.future_horizon > 0.0:
+            raise ValueError(
+                f"UavSynthesisConfig.future_horizon must be > 0 s, got {self.future_horizon}"
             )
         if self.sets_per_plan < 1:
             raise ValueError(f"sets_per_plan must be >= 1, got {self.sets_per_plan}")
@@ -291,22 +304,58 @@ def flight_goals(dataset) -> np.ndarray | None:  # noqa: ANN001
     if (issued < 0).any():
         return None
     offset = dataset.goals[issued, 1:4] - dataset.trajectory[rows, 0:3]
-    cos, sin = np.cos(dataset.trajectory[rows, 9]), np.sin(dataset.trajectory[rows, 9])
+    return _offsets_in_plan_frame(offset, dataset.trajectory[rows, 9])
+
+
+def _offsets_in_plan_frame(offset_W: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """(n, 3) W offsets from each plan's start expressed in its P (yawed by ``yaw``)."""
+    cos, sin = np.cos(yaw), np.sin(yaw)
     return np.column_stack(
         [
-            cos * offset[:, 0] + sin * offset[:, 1],
-            -sin * offset[:, 0] + cos * offset[:, 1],
-            offset[:, 2],
+            cos * offset_W[:, 0] + sin * offset_W[:, 1],
+            -sin * offset_W[:, 0] + cos * offset_W[:, 1],
+            offset_W[:, 2],
         ]
     )
 
 
-def local_goals(dataset, config: UavSynthesisConfig) -> np.ndarray:  # noqa: ANN001
-    """(n, 3) each plan's local goal in P: :func:`quadrotor_local_goal` on the straight
-    line to its flight's global goal (what deployment gives f_theta), where
-    ``config.local_goal`` is ``"flight"`` and the plans file has goals; else on the plan."""
+def future_positions(dataset, horizon: float, source: str = "plans file") -> np.ndarray:  # noqa: ANN001
+    """(n, 3) where each plan's flight was ``horizon`` (s) after the plan's start, in the
+    plan's frame P (m), from the plans file's trajectory; clipped at the end of the
+    flight segment the plan lies in (the trajectory's end without segments). Raises
+    :class:`PlanFileError` naming ``source`` where the file has no trajectory."""
+    if dataset.trajectory is None or dataset.start_times is None or dataset.times is None:
+        raise PlanFileError(
+            f"{source}: local goal 'future' needs the whole flight ('trajectory', 'times', "
+            "'start_times', as lflh uav collect writes them); this file has none"
+        )
+    last = len(dataset.times) - 1
+    rows = np.clip(np.searchsorted(dataset.times, dataset.start_times - 1e-9), 0, last)
+    later = np.searchsorted(dataset.times, dataset.start_times + horizon - 1e-9)
+    ends = np.full(len(rows), last)
+    if dataset.segments is not None and len(dataset.segments) > 0:
+        segment = np.searchsorted(dataset.segments[:, 0], rows, side="right") - 1
+        ends = dataset.segments[np.clip(segment, 0, None), 1] - 1
+    later = np.minimum(later, ends)
+    offset = dataset.trajectory[later, 0:3] - dataset.trajectory[rows, 0:3]
+    return _offsets_in_plan_frame(offset, dataset.trajectory[rows, 9])
+
+
+def local_goals(  # noqa: ANN001
+    dataset, config: UavSynthesisConfig, source: str = "plans file"
+) -> np.ndarray:
+    """(n, 3) each plan's local goal in P, by ``config.local_goal``:
+    :func:`quadrotor_local_goal` on the straight line to its flight's global goal (what
+    deployment gives f_theta) for ``"flight"`` where the plans file has goals, or to
+    :func:`future_positions` for ``"future"``; else (``"plan"``, or ``"flight"`` without
+    goals) along the plan. ``source`` names the plans file in errors."""
     distance = config.planner.local_goal_distance
-    goals = flight_goals(dataset) if config.local_goal == "flight" else None
+    if config.local_goal == "future":
+        goals = future_positions(dataset, config.future_horizon, source)
+    elif config.local_goal == "flight":
+        goals = flight_goals(dataset)
+    else:
+        goals = None
     if goals is None:
         return np.stack([quadrotor_local_goal(p[:, :3], distance) for p in dataset.plans])
     return np.stack([quadrotor_local_goal(np.stack([np.zeros(3), g]), distance) for g in goals])
@@ -354,6 +403,8 @@ def synthesize_depth_training_set(
     started = time.perf_counter()
     config = config or UavSynthesisConfig()
     dataset = load_quadrotor_plans(plans_path)
+    # Before any rendering: a plans file that cannot give the chosen goals fails at once.
+    goals = local_goals(dataset, config, str(plans_path))
     hallucinator = load_hallucinator(hallucinator_path)
     if hallucinator.encoder.config.dim != 3:
         raise ValueError(
@@ -416,7 +467,6 @@ def synthesize_depth_training_set(
         ellipsoids[row, : len(e)] = e[:_MAX_OBSTACLES]
     dropped = sum(s.dropped for _, s in results)
     chosen = plans[plan_index]
-    goals = local_goals(dataset, config)[:count]
     omegas = np.stack(
         [
             plan_angular_velocity(
