@@ -37,6 +37,8 @@ def test_quadrotor_pipeline_writes_every_stage(tmp_path, capsys):
     assert "--robot quadrotor" in card["command"]
     training_set = np.load(out / "training_set" / "training_set.npz")
     assert training_set["depth"].shape[1:] == (60, 80) and len(training_set["depth"]) > 0
+    # Goal-less random flights: hindsight local goals.
+    assert json.loads(str(training_set["settings"]))["synthesis"]["local_goal"] == "future"
     assert (out / "planner.pt").is_file()
     summary = json.loads((out / "evaluation" / "summary.json").read_text())
     assert summary["trials"] == 1

@@ -13,7 +13,9 @@ re-run by hand with the verb named beside it):
 The defaults are the shipped ``quadrotor-2.0`` models' settings: 20 simulated minutes of
 ``--policy ego`` flight in the ``record`` forest, 30 hallucination epochs, 8 obstacle sets
 per plan, 20 planner epochs; the evaluation is Table III's protocol on the ``lflh`` forest
-preset (``--trials``, ``--max-minutes``).
+preset (``--trials``, ``--max-minutes``). With ``--policy random`` the synthesis takes its
+local goals from hindsight (``lflh uav synthesize --local-goal future``), as the shipped
+``quadrotor-random-2.1`` planner.
 """
 
 from __future__ import annotations
@@ -76,7 +78,8 @@ def run_quadrotor_pipeline(args: argparse.Namespace) -> int:
         plans_path,
         hallucinator,
         out / "training_set",
-        UavSynthesisConfig(),
+        # Goal-less random flights get hindsight goals (README, "Without a planner").
+        UavSynthesisConfig(local_goal="future" if args.policy == "random" else "flight"),
         workers=args.workers,
         seed=args.seed,
         progress=progress,
