@@ -121,6 +121,7 @@ def test_table_iii_by_hand(folders):
     text = compare.format_table_iii([ego, lflh])
     assert "planning 20.0 x cheaper per step than Ego-Planner" in text
     assert f"survival time {800.0 / 3.0 / 150.0:.2f} x Ego-Planner's" in text
+    assert f"distance {1600.0 / 3.0 / 300.0:.2f} x" in text  # 2 m per s flown in each
 
 
 def test_survival_curve_by_hand(folders):

@@ -220,7 +220,8 @@ def _paper_line() -> str:
 
 
 def _relative_lines(sets: Sequence[UavResultSet]) -> list[str]:
-    """Each later set against the first: survival time ratio and planning cost ratio."""
+    """Each later set against the first: survival time and distance ratios (with a cap,
+    time alone cannot tell planners that both reach it apart) and planning cost ratio."""
     if len(sets) < 2:
         return []
     base = sets[0]
@@ -230,6 +231,11 @@ def _relative_lines(sets: Sequence[UavResultSet]) -> list[str]:
         time_ratio = _ratio(other.summary["survival_time_s"], base.summary["survival_time_s"])
         if time_ratio is not None:
             parts.append(f"survival time {time_ratio:.2f} x {base.label}'s")
+        distance_ratio = _ratio(
+            other.summary["survival_distance_m"], base.summary["survival_distance_m"]
+        )
+        if distance_ratio is not None:
+            parts.append(f"distance {distance_ratio:.2f} x")
         cost_ratio = _ratio(
             base.summary.get("planning_ms_per_step") or {},
             other.summary.get("planning_ms_per_step") or {},
