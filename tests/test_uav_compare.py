@@ -170,7 +170,10 @@ def test_running_mode_flies_both_planners_on_the_same_seeds(tmp_path, monkeypatc
     out = tmp_path / "run"
     argv = ["uav", "compare", "--trials", "1", "--seed", "7", "--forest", str(forest)]
     argv += ["--weights", str(weights), "--max-minutes", "0.02", "--quiet", "--out", str(out)]
+    argv += ["--deployment", "authors"]
     assert main(argv) == 0
+    settings = json.loads((out / "lflh" / "settings.json").read_text())
+    assert settings["deployment"] == "authors"
     (oracle,) = read_results(out / "oracle" / "results.csv")
     (lflh,) = read_results(out / "lflh" / "results.csv")
     assert oracle["seed"] == lflh["seed"] == 7 and not lflh["error"]

@@ -37,6 +37,7 @@ from lflh_drake.uav.evaluation import (
     summarize_trials,
     trial_goals,
 )
+from lflh_drake.uav.safety import FLIGHT_DEPLOYMENT_PRESETS
 
 # The paper's Table III (10 trials; field notes sec. 8), printed beside ours.
 PAPER_TABLE_III = {
@@ -347,6 +348,7 @@ def run_uav_compare(args: argparse.Namespace) -> int:
                 max_minutes=args.max_minutes,
                 workers=args.workers,
                 weights=args.weights if planner == "lflh" else None,
+                deployment=args.deployment if planner == "lflh" else None,
                 progress=not args.quiet,
             )
             specs.append((planner, folder))
@@ -377,6 +379,12 @@ def add_compare_parser(uav_verbs: argparse._SubParsersAction) -> argparse.Argume
         help="run ego and lflh for K trials into DIR/ego, DIR/lflh",
     )
     parser.add_argument("--seed", type=int, default=0, help="S: trial k is seeded S + k")
+    parser.add_argument(
+        "--deployment",
+        default=None,
+        choices=list(FLIGHT_DEPLOYMENT_PRESETS),
+        help="with --trials: the LfLH planner's deployment preset (default full)",
+    )
     parser.add_argument(
         "--forest",
         default="lflh",
