@@ -187,9 +187,8 @@ def test_a_depth_image_of_the_wrong_size_is_a_clear_error():
         _step(system, context, 0.0)
 
 
-def test_the_factory_takes_its_camera_from_the_network(tmp_path):
-    path = tmp_path / "planner.pt"
-    save_depth_planner(path, DepthPlanner(DepthPlannerConfig(camera_preset="64x48", pool=1)), {})
+def _wiring() -> tuple[DiagramBuilder, PlannerWiring]:
+    """A builder with a body at rest at the origin, a goal 4 m ahead and one pillar."""
     forest = Forest(
         pillars=np.array([[3.0, 0.0, 0.3, -1.0, 3.0]]),
         rings=np.zeros((0, 7)),
@@ -199,7 +198,13 @@ def test_the_factory_takes_its_camera_from_the_network(tmp_path):
     builder = DiagramBuilder()
     state = builder.AddSystem(ConstantVectorSource(np.zeros(12))).get_output_port()
     goal = builder.AddSystem(ConstantVectorSource(np.array([4.0, 0.0, 1.0]))).get_output_port()
-    wiring = PlannerWiring(builder, state, goal, forest, QUADROTOR, 0)
+    return builder, PlannerWiring(builder, state, goal, forest, QUADROTOR, 0)
+
+
+def test_the_factory_takes_its_camera_from_the_network(tmp_path):
+    path = tmp_path / "planner.pt"
+    save_depth_planner(path, DepthPlanner(DepthPlannerConfig(camera_preset="64x48", pool=1)), {})
+    builder, wiring = _wiring()
     reference = lflh_planner(wiring, weights=str(path))
     camera = next(s for s in builder.GetSystems() if s.get_name() == "depth_camera")
     assert (camera.camera.width, camera.camera.height) == (64, 48)
@@ -211,17 +216,9 @@ def test_the_factory_takes_its_camera_from_the_network(tmp_path):
 def test_the_factory_deploys_the_preset_with_its_overrides(tmp_path):
     path = tmp_path / "planner.pt"
     save_depth_planner(path, DepthPlanner(CONFIG), {})
-    forest = Forest(
-        pillars=np.zeros((0, 5)),
-        rings=np.zeros((0, 7)),
-        bounds=(-5.0, 5.0, -5.0, 5.0, 3.0),
-        start=(0.0, 0.0, 1.0),
-    )
-    builder = DiagramBuilder()
-    state = builder.AddSystem(ConstantVectorSource(np.zeros(12))).get_output_port()
-    goal = builder.AddSystem(ConstantVectorSource(np.array([4.0, 0.0, 1.0]))).get_output_port()
+    builder, wiring = _wiring()
     factory = evaluation_planner("lflh", str(path), "authors", {"blind_reach": 0.3})
-    factory(PlannerWiring(builder, state, goal, forest, QUADROTOR, 0))
+    factory(wiring)
     planner = next(s for s in builder.GetSystems() if s.get_name() == "lflh_planner")
     assert planner.safety == dataclasses.replace(flight_deployment("authors"), blind_reach=0.3)
 

@@ -214,8 +214,9 @@ class DeploymentConfigError(ValueError):
 
 def read_deployment_overrides(path: str | Path, config_type: type | None = None) -> dict:
     """The deployment config field overrides in a ``.json`` or ``.toml`` file (a flat
-    table of field = value), checked against the fields of ``config_type`` (a frozen
-    dataclass; default :class:`SafetyConfig`, the Jackal's)."""
+    table of field = value), checked and coerced by :func:`coerce_overrides` against the
+    fields of ``config_type`` (a frozen dataclass; default :class:`SafetyConfig`, the
+    Jackal's)."""
     path = Path(path)
     config_type = config_type or SafetyConfig
     try:
@@ -235,11 +236,10 @@ def read_deployment_overrides(path: str | Path, config_type: type | None = None)
         ) from None
     if not isinstance(overrides, dict):
         raise DeploymentConfigError(f"{path}: expected a table of {config_type.__name__} fields")
-    _coerce_overrides(overrides, str(path), config_type)
-    return overrides
+    return coerce_overrides(overrides, str(path), config_type)
 
 
-def _coerce_overrides(overrides: Mapping, source: str, config_type: type | None = None) -> dict:
+def coerce_overrides(overrides: Mapping, source: str, config_type: type | None = None) -> dict:
     """``overrides`` checked against ``config_type``'s fields (by each field's declared
     type: bool, int, a number, a tuple of numbers, or any of those or null)."""
     config_type = config_type or SafetyConfig
@@ -287,7 +287,7 @@ def deployment_config(
         raise DeploymentConfigError(
             f"unknown deployment {preset!r}; expected one of {', '.join(DEPLOYMENT_PRESETS)}"
         )
-    coerced = _coerce_overrides(dict(overrides or {}), source)
+    coerced = coerce_overrides(dict(overrides or {}), source)
     try:
         return dataclasses.replace(DEPLOYMENT_PRESETS[preset], **coerced)
     except ValueError as error:

@@ -56,6 +56,7 @@ from lflh_drake.uav.safety import (
     DEFAULT_FLIGHT_DEPLOYMENT,
     FLIGHT_BRANCH_SHARE_COLUMNS,
     FLIGHT_DEPLOYMENT_PRESETS,
+    FlightSafetyConfig,
     flight_deployment,
 )
 
@@ -456,7 +457,7 @@ def evaluate_uav(
         raise UavEvaluationError(
             f"--deployment {deployment!r}: expected one of {', '.join(FLIGHT_DEPLOYMENT_PRESETS)}"
         )
-    overrides = _deployment_overrides(deployment, deployment_config)
+    overrides, resolved = _resolve_deployment(deployment, deployment_config)
     forest_name, forest_sha256 = _forest_identity(forest)
     try:
         template = TrialSettings(
@@ -480,11 +481,7 @@ def evaluate_uav(
         "deployment_config": overrides or None,
         # What the preset meant when these trials ran (presets can change between
         # versions; not an identity key, so that older folders still resume).
-        "deployment_resolved": (
-            dataclasses.asdict(flight_deployment(deployment, overrides or None))
-            if deployment is not None
-            else None
-        ),
+        "deployment_resolved": None if resolved is None else dataclasses.asdict(resolved),
         "forest": forest_name,
         "forest_sha256": forest_sha256,
         "seed": seed,
@@ -535,25 +532,27 @@ def evaluate_uav(
     return summary
 
 
-def _deployment_overrides(
+def _resolve_deployment(
     deployment: str | None, config: str | os.PathLike | Mapping | None
-) -> dict:
-    """The checked ``FlightSafetyConfig`` overrides of ``--deployment-config``, as JSON
-    values (the fields that differ from the preset; tuples as lists); {} without one."""
-    if config is None:
-        return {}
+) -> tuple[dict, FlightSafetyConfig | None]:
+    """The checked ``FlightSafetyConfig`` overrides of ``--deployment-config`` as JSON
+    values (the fields that differ from the preset; tuples as lists), and the resolved
+    config (None for a planner without a deployment)."""
     if deployment is None:
-        raise UavEvaluationError("--deployment-config applies to --planner lflh only")
+        if config is not None:
+            raise UavEvaluationError("--deployment-config applies to --planner lflh only")
+        return {}, None
     try:
         resolved = flight_deployment(deployment, config)
     except ValueError as error:
         raise UavEvaluationError(str(error)) from None
     preset = FLIGHT_DEPLOYMENT_PRESETS[deployment]
-    return {
+    overrides = {
         field.name: list(value) if isinstance(value, tuple) else value
         for field in dataclasses.fields(resolved)
         if (value := getattr(resolved, field.name)) != getattr(preset, field.name)
     }
+    return overrides, resolved
 
 
 # --------------------------------------------------------------------------- command line

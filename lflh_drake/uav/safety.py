@@ -226,7 +226,7 @@ def flight_deployment(
     """The :class:`FlightSafetyConfig` of a preset of :data:`FLIGHT_DEPLOYMENT_PRESETS`
     with ``overrides``: field -> value, or a ``.json`` / ``.toml`` file of them
     (``--deployment-config``). Bad input raises a ValueError naming the field."""
-    from lflh_drake.planner.safety import _coerce_overrides, read_deployment_overrides
+    from lflh_drake.planner.safety import coerce_overrides, read_deployment_overrides
 
     if preset not in FLIGHT_DEPLOYMENT_PRESETS:
         raise ValueError(
@@ -236,11 +236,10 @@ def flight_deployment(
         return FLIGHT_DEPLOYMENT_PRESETS[preset]
     if isinstance(overrides, Mapping):
         source = "deployment_config"
-        fields = _coerce_overrides(overrides, source, FlightSafetyConfig)
+        fields = coerce_overrides(overrides, source, FlightSafetyConfig)
     else:
         source = str(overrides)
         fields = read_deployment_overrides(overrides, FlightSafetyConfig)
-        fields = _coerce_overrides(fields, source, FlightSafetyConfig)
     try:
         return dataclasses.replace(FLIGHT_DEPLOYMENT_PRESETS[preset], **fields)
     except ValueError as error:
@@ -511,7 +510,8 @@ def plan_collision_time(
         # and from nearer than that, no nearer at all.
         start = min(clearance, along[0])
         floor = min(start, max(start - config.escape_tolerance, radius - 0.5 * config.margin))
-        hit = (along < floor) | ((np.arange(len(times)) == len(times) - 1) & (along < radius))
+        hit = along < floor
+        hit[-1] |= along[-1] < radius
         collision = float(times[np.argmax(hit)]) if hit.any() else math.inf
     else:
         collision = first_collision_time(times, positions, points_W, radius, heights)
