@@ -25,6 +25,7 @@ from lflh_drake.planner.depth_training import (
     DepthPlannerTrainingConfig,
     DepthTrainingSetError,
     _Batches,
+    held_out_errors,
     load_depth_training_set,
     split_plans,
     train_depth_planner,
@@ -211,3 +212,23 @@ def test_training_set_errors_name_file_and_key(tmp_path):
     np.savez(tmp_path / "training_set.npz", **arrays)
     with pytest.raises(DepthTrainingSetError, match=r"'velocities' has shape \(3, 2\), expected"):
         load_depth_training_set(tmp_path)
+
+
+def test_held_out_errors_with_the_image_blanked(tmp_path):
+    _write_training_set(tmp_path)
+    data = load_depth_training_set(tmp_path)
+    training = DepthPlannerTrainingConfig(held_out_fraction=0.25)
+    torch.manual_seed(0)
+    network = DepthPlanner(SMALL)
+    held_out = np.flatnonzero(split_plans(data.plan_index, training.held_out_fraction))
+    expected = _Batches(data, held_out, SMALL).evaluate(network, training)
+    assert held_out_errors(network, data, training) == pytest.approx(expected)
+    # A network that looks changes its plans without the image ...
+    assert held_out_errors(network, data, training, blank_image=True)[1] != pytest.approx(
+        expected[1]
+    )
+    # ... one whose output ignores every input does not.
+    with torch.no_grad():
+        network.head[-1].weight.zero_()
+    constant = held_out_errors(network, data, training)
+    assert held_out_errors(network, data, training, blank_image=True) == pytest.approx(constant)

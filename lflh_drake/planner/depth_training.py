@@ -250,6 +250,23 @@ def split_plans(plan_index: np.ndarray, held_out_fraction: float) -> np.ndarray:
     return np.isin(plan_index, held_out_plans)
 
 
+def held_out_errors(
+    network: DepthPlanner,
+    data: DepthTrainingSet,
+    training: DepthPlannerTrainingConfig = DepthPlannerTrainingConfig(),  # noqa: B008
+    blank_image: bool = False,
+) -> tuple[float, float, float]:
+    """(loss, position RMSE m, velocity RMSE m/s) of ``network`` on ``data``'s held-out
+    split (:func:`split_plans`), unaugmented; with ``blank_image`` every pixel reads
+    ``max_depth`` (nothing seen): how much the network's plans rest on its image."""
+    rows = np.flatnonzero(split_plans(data.plan_index, training.held_out_fraction))
+    batches = _Batches(data, rows, network.config)
+    if blank_image:
+        batches.depth = torch.full_like(batches.depth, network.config.max_depth)
+    network.eval()
+    return batches.evaluate(network, training)
+
+
 def train_depth_planner(
     data_dir: str | os.PathLike,
     out_path: str | os.PathLike,
