@@ -6,11 +6,15 @@ The diagram::
                                                                \\-> pose -> Lidar2D (scan)
     RandomSource(gaussian) ------------------------------------------------/  (noise)
 
-is simulated with Drake's Simulator; the true state and both odometry sources are logged
-at the odometry rate. After the run a GTSAM batch smoother fuses the pose feed and the
-wheel encoders (:func:`lflh_drake.odometry.smooth_odometry`) into the trajectory that
-plans are cut from. LfLH records no perception in open space; the LiDAR is wired so the
-``scan`` port can be inspected or recorded, and sees nothing but max range.
+is simulated with Drake's Simulator. ``plant="multibody"`` drives the multibody Jackal
+(``JackalMultibody``: skid steering, motor limits, the diff-drive ramps) instead of the
+kinematic unicycle, so that the plans record what that robot does with the policy's
+commands (its slower acceleration and longer braking), as data from a real Jackal would.
+The true state and both odometry sources are logged at the odometry rate. After the run
+a GTSAM batch smoother fuses the pose feed and the wheel encoders
+(:func:`lflh_drake.odometry.smooth_odometry`) into the trajectory that plans are cut from.
+LfLH records no perception in open space; the LiDAR is wired so the ``scan`` port can be
+inspected or recorded, and sees nothing but max range.
 """
 
 from __future__ import annotations
@@ -28,8 +32,10 @@ from pydrake.systems.primitives import LogVectorOutput, RandomSource, VectorLog,
 from lflh_drake.datasets import PLAN_DT, PLAN_LENGTH, PlanDataset, cut_plans
 from lflh_drake.exploration import ExplorationConfig, exploration_preset
 from lflh_drake.odometry import OdometryMeasurements, smooth_odometry
-from lflh_drake.robots import JackalConfig
+from lflh_drake.realism import PLANTS
+from lflh_drake.robots import JACKAL_MULTIBODY, JackalConfig, JackalMultibodyConfig
 from lflh_drake.systems.jackal_meshcat_visualizer import JackalMeshcatVisualizer
+from lflh_drake.systems.jackal_multibody import JackalMultibody, add_jackal_multibody
 from lflh_drake.systems.jackal_plant import JackalPlant
 from lflh_drake.systems.lidar import Lidar2D
 from lflh_drake.systems.odometry_sensors import OdometrySensors
@@ -46,8 +52,12 @@ class CollectionSettings:
     stride: int = 25  # odometry points between plan starts (0.5 s)
     plan_length: int = PLAN_LENGTH
     robot: JackalConfig = field(default_factory=JackalConfig)
+    plant: str = "kinematic"  # "kinematic" (JackalPlant) | "multibody" (JackalMultibody)
+    multibody: JackalMultibodyConfig = JACKAL_MULTIBODY
 
     def __post_init__(self) -> None:
+        if self.plant not in PLANTS:
+            raise ValueError(f"plant must be one of {list(PLANTS)}, got {self.plant!r}")
         if not self.minutes > 0.0:
             raise ValueError(f"minutes must be > 0, got {self.minutes}")
         if self.seed < 0 or self.seed >= 2**32:
@@ -66,6 +76,8 @@ class CollectionSettings:
     def to_dict(self) -> dict:
         settings = dataclasses.asdict(self)
         settings["exploration"] = self.exploration.to_dict()
+        if self.plant != "multibody":
+            del settings["multibody"]  # not used
         return settings
 
 
@@ -73,7 +85,7 @@ class CollectionSettings:
 class CollectionHandles:
     """The systems and loggers of a built collection diagram."""
 
-    plant: JackalPlant
+    plant: JackalPlant | JackalMultibody
     exploration: RandomExploration
     odometry_sensors: OdometrySensors
     lidar: Lidar2D
@@ -97,7 +109,10 @@ def build_open_space_collection(
     exploration = settings.exploration
     odometry_period = 1.0 / robot.odometry.rate_hz
     builder = DiagramBuilder()
-    plant = builder.AddNamedSystem("jackal", JackalPlant(robot))
+    if settings.plant == "multibody":
+        plant = add_jackal_multibody(builder, robot, settings.multibody)
+    else:
+        plant = builder.AddNamedSystem("jackal", JackalPlant(robot))
     policy = builder.AddNamedSystem("random_exploration", RandomExploration(exploration, robot))
     uniforms = builder.AddNamedSystem(
         "exploration_uniforms",
@@ -157,6 +172,7 @@ def run_collection(
     simulator = Simulator(diagram)
     context = simulator.get_mutable_context()
     diagram.SetRandomContext(context, RandomGenerator(settings.seed))
+    handles.plant.set_initial_state(handles.plant.GetMyMutableContextFromRoot(context), np.zeros(5))
     # Error-controlled RK3 (Drake's default), with steps no longer than a sensor period.
     simulator.get_mutable_integrator().set_maximum_step_size(PLAN_DT)
     simulator.Initialize()

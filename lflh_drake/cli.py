@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lflh_drake.exploration import EXPLORATION_PRESETS
+from lflh_drake.realism import PLANTS
 
 
 class UserError(Exception):
@@ -27,7 +28,11 @@ def _collect(args: argparse.Namespace) -> int:
     from lflh_drake.plotting import save_plan_datasets_png
 
     settings = CollectionSettings(
-        max_speed=float(args.max_speed), minutes=args.minutes, seed=args.seed, stride=args.stride
+        max_speed=float(args.max_speed),
+        minutes=args.minutes,
+        seed=args.seed,
+        stride=args.stride,
+        plant=args.plant,
     )
     out = Path(args.out)
     meshcat = None
@@ -81,6 +86,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="exploration preset (the paper's three datasets)",
     )
     collect.add_argument("--minutes", type=float, default=10.0, help="simulated minutes")
+    collect.add_argument(
+        "--plant",
+        default="kinematic",
+        choices=list(PLANTS),
+        help="the robot the policy drives: the kinematic unicycle (default) or the multibody "
+        "Jackal of --realism jackal (skid steering, motor limits)",
+    )
     collect.add_argument("--seed", type=int, default=0)
     collect.add_argument(
         "--stride", type=int, default=25, help="odometry points between plan starts (0.02 s)"

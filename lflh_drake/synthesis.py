@@ -42,6 +42,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from lflh_drake.datasets.jackal import PLAN_DT, PLAN_LENGTH
 from lflh_drake.footprint import contains_points
 from lflh_drake.geometry import Obstacles2D, scan_from_pose, signed_distance_to_obstacles
 from lflh_drake.planner.local_goal import LOCAL_GOAL_DISTANCE, local_goal_on_path
@@ -71,10 +72,16 @@ class SynthesisConfig:
     goal_distance: float = LOCAL_GOAL_DISTANCE  # m (the deployment's local goal)
     # The plan sample taken as the first action (v_1, omega_1): 0.1 s ahead, a control
     # period plus the plant's tracking lag. Measured on BARN worlds 0:300:30 (challenge),
-    # 0.1 s gave success 0.6 / score 0.27 against 0.4 / 0.14 for 0.5 s ahead.
+    # 0.1 s gave success 0.6 / score 0.27 against 0.4 / 0.14 for 0.5 s ahead. A loop with
+    # a sensor-to-wheel delay acts that much later (``--action-lead``).
     action_index: int = 5
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.action_index, int) and 0 <= self.action_index < PLAN_LENGTH):
+            raise ValueError(
+                f"SynthesisConfig.action_index must be an integer in [0, {PLAN_LENGTH}), "
+                f"got {self.action_index!r}"
+            )
         if self.filter not in FILTERS:
             raise ValueError(
                 f"SynthesisConfig.filter must be one of {FILTERS}, got {self.filter!r}"
@@ -209,6 +216,26 @@ def add_synthesis_arguments(parser: argparse.ArgumentParser) -> None:
         metavar=("AT_REST", "AT_SPEED"),
         help="random obstacles' lower distance (m) at rest and at 2 m/s",
     )
+    parser.add_argument(
+        "--action-lead",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"how far along the plan its action is taken (s, a multiple of {PLAN_DT:g}; "
+        "default 0.1): a control period plus the plant's lag, plus the loop's delay",
+    )
+
+
+def action_index_for_lead(lead: float) -> int:
+    """The plan sample ``lead`` seconds after its start; a multiple of the plan's dt."""
+    index = round(lead / PLAN_DT) if math.isfinite(lead) else -1
+    if not (abs(index * PLAN_DT - lead) < 1e-9 and index >= 0):
+        raise ValueError(f"--action-lead must be a multiple of {PLAN_DT:g} s >= 0, got {lead}")
+    if index >= PLAN_LENGTH:
+        raise ValueError(
+            f"--action-lead must be shorter than a plan ({PLAN_LENGTH * PLAN_DT:g} s), got {lead}"
+        )
+    return index
 
 
 def synthesis_config_from_args(args: argparse.Namespace, **fields: object) -> SynthesisConfig:
@@ -218,6 +245,9 @@ def synthesis_config_from_args(args: argparse.Namespace, **fields: object) -> Sy
         "filter": args.synthesis_filter,
         "clearance": args.synthesis_clearance,
         "random_clearance": None if args.random_clearance is None else tuple(args.random_clearance),
+        "action_index": (
+            None if args.action_lead is None else action_index_for_lead(args.action_lead)
+        ),
     }
     overrides = {name: value for name, value in overrides.items() if value is not None}
     return replace(SYNTHESIS_PRESETS[args.synthesis], **overrides, **fields)

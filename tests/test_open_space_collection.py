@@ -117,3 +117,21 @@ def test_smoothed_trajectory_beats_both_raw_sources_in_the_diagram(short_run):
     smoothed_speed = velocity_errors(short_run.trajectory[:, 3:], truth[:, 3:])
     assert smoothed_speed["v_rmse"] < raw_speed["v_rmse"]
     assert smoothed_speed["omega_rmse"] < raw_speed["omega_rmse"]
+
+
+def test_multibody_collection_records_what_the_multibody_jackal_does(short_run, tmp_path):
+    # The policy is open loop, so both robots get the same commands (same seed); the
+    # multibody one lags them (ramps, motors) and slips, so its truth differs but follows.
+    argv = ["collect", "--max-speed", "2.0", "--minutes", "0.25", "--seed", "11"]
+    argv += ["--stride", "50", "--plant", "multibody", "--no-plot", "--quiet"]
+    assert main([*argv, "--out", str(tmp_path)]) == 0
+    multibody = load_plans(tmp_path / "plans.npz")
+    assert multibody.settings["plant"] == "multibody" and "multibody" in multibody.settings
+    assert short_run.settings["plant"] == "kinematic" and "multibody" not in short_run.settings
+    speed_gap = np.abs(multibody.truth_trajectory[:, 3] - short_run.truth_trajectory[:, 3])
+    assert 0.02 < speed_gap.max() < 0.3
+    assert np.abs(multibody.truth_trajectory[:, 3]).max() <= 2.0 + 0.05
+    # plans are still the smoothed odometry of that robot, close to its truth
+    assert np.abs(multibody.plans[..., :2] - multibody.truth_plans[..., :2]).max() < 0.3
+    with pytest.raises(ValueError, match="plant"):
+        CollectionSettings(plant="wheeled")

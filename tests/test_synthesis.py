@@ -10,6 +10,7 @@ from lflh_drake.robots import JACKAL, LidarConfig
 from lflh_drake.synthesis import (
     SYNTHESIS_PRESETS,
     SynthesisConfig,
+    action_index_for_lead,
     clear_of_plan,
     footprint_hits,
     plan_local_goal,
@@ -199,3 +200,39 @@ def test_synthesis_flags_pick_a_preset_and_override_it():
         SynthesisConfig(filter="box")
     with pytest.raises(ValueError, match="random_clearance"):
         SynthesisConfig(random_clearance=(-0.1, 0.3))
+
+
+def test_action_lead_picks_the_plan_sample_that_many_seconds_ahead():
+    from lflh_drake.cli import build_parser
+
+    assert action_index_for_lead(0.1) == SynthesisConfig().action_index == 5
+    assert action_index_for_lead(0.2) == 10 and action_index_for_lead(0.0) == 0
+    for bad in (0.03, -0.02, 2.5, float("nan")):
+        with pytest.raises(ValueError, match="--action-lead"):
+            action_index_for_lead(bad)
+    with pytest.raises(ValueError, match="action_index"):
+        SynthesisConfig(action_index=125)
+    base = ["synthesize", "--plans", "p.npz", "--hallucinator", "jackal-2.0", "--out", "o"]
+    args = build_parser().parse_args([*base, "--action-lead", "0.2"])
+    assert synthesis_config_from_args(args).action_index == 10
+
+
+def test_training_set_actions_are_the_plans_samples_at_the_lead(tmp_path):
+    from lflh_drake.datasets import save_plans
+    from lflh_drake.diagrams.hallucination_synthesis import synthesize_training_set
+    from lflh_drake.diagrams.open_space_collection import CollectionSettings, run_collection
+    from lflh_drake.models import resolve_model
+
+    dataset = run_collection(CollectionSettings(max_speed=2.0, minutes=0.2, seed=5, stride=50))
+    plans_path = tmp_path / "plans.npz"
+    save_plans(plans_path, dataset)
+    config = SynthesisConfig(sets_per_plan=1, action_index=action_index_for_lead(0.2))
+    out = synthesize_training_set(
+        plans_path, resolve_model("jackal-2.0", "hallucinator"), tmp_path / "set", config, workers=1
+    )
+    training_set = np.load(out)
+    chosen = dataset.plans[training_set["plan_index"]]
+    np.testing.assert_allclose(training_set["actions"], chosen[:, 10, 3:5], rtol=1e-6)
+    np.testing.assert_allclose(training_set["velocities"], chosen[:, 0, 3:5], rtol=1e-6)
+    # a lead that differs from the default changes the labels wherever the plan accelerates
+    assert np.abs(chosen[:, 10, 3:5] - chosen[:, 5, 3:5]).max() > 1e-3
