@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from lflh_drake.navigation.astar3d import astar_path, astar_search
+from lflh_drake.navigation.astar3d import SearchCache, astar_path, astar_search
 from lflh_drake.navigation.voxel_map import VoxelMap, VoxelMapConfig
 
 
@@ -86,3 +86,216 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match="3D bool grid"):
         astar_search(grid.astype(int), (1, 1, 1), (4, 4, 4))
     assert astar_search(grid, (1, 1, 1), (0 + 1, 1, 1)) is not None  # start == goal
+
+
+# -- the fast search against the plain loop it replaced -----------------------------------
+
+_TIE = 1.0001
+_REF_W3, _REF_W2 = _TIE * math.sqrt(3.0), _TIE * math.sqrt(2.0)
+
+
+def reference_search(grid: np.ndarray, start, goal, max_expansions, reads=None):
+    """The A* loop before it was unrolled (commit f1a9774), verbatim but for names; it
+    adds the flat index of every voxel it reads to ``reads`` if given."""
+    import heapq
+    import itertools
+
+    shape = grid.shape
+    grid = grid.tobytes()
+    sy, sz = shape[1] * shape[2], shape[2]
+    start_flat = start[0] * sy + start[1] * sz + start[2]
+    goal_flat = goal[0] * sy + goal[1] * sz + goal[2]
+    reads = set() if reads is None else reads
+    reads.update((start_flat, goal_flat))
+    if grid[start_flat] or grid[goal_flat]:
+        return None
+    closed = bytearray(grid)
+    gx, gy, gz = goal
+    neighbours = [
+        (dx * sy + dy * sz + dz, dx, dy, dz, math.sqrt(dx * dx + dy * dy + dz * dz))
+        for dx, dy, dz in itertools.product((-1, 0, 1), repeat=3)
+        if (dx, dy, dz) != (0, 0, 0)
+    ]
+    low, mid, high = sorted(abs(s - g) for s, g in zip(start, goal, strict=True))
+    h0 = _TIE * (math.sqrt(3.0) * low + math.sqrt(2.0) * (mid - low) + (high - mid))
+    cost, parent = {start_flat: 0.0}, {start_flat: -1}
+    heap = [(h0, 0.0, start_flat)]
+    expansions = 0
+    while heap:
+        _, g, node = heapq.heappop(heap)
+        if closed[node]:
+            continue
+        if node == goal_flat:
+            path = []
+            while node >= 0:
+                path.append(np.unravel_index(node, shape))
+                node = parent[node]
+            return np.array(path[::-1], dtype=np.int64)
+        closed[node] = 1
+        expansions += 1
+        if expansions > max_expansions:
+            return None
+        x, rest = divmod(node, sy)
+        y, z = divmod(rest, sz)
+        x, y, z = x - gx, y - gy, z - gz
+        for offset, dx, dy, dz, step in neighbours:
+            neighbour = node + offset
+            reads.add(neighbour)
+            if closed[neighbour]:
+                continue
+            tentative = g + step
+            if tentative < cost.get(neighbour, math.inf):
+                cost[neighbour] = tentative
+                parent[neighbour] = node
+                a, b, c = abs(x + dx), abs(y + dy), abs(z + dz)
+                if a > b:
+                    a, b = b, a
+                if b > c:
+                    b, c = c, b
+                    if a > b:
+                        a, b = b, a
+                h = _REF_W3 * a + _REF_W2 * (b - a) + _TIE * (c - b)
+                heapq.heappush(heap, (tentative + h, tentative, neighbour))
+    return None
+
+
+def random_grid(rng: np.random.Generator, shape, density: float) -> np.ndarray:
+    """Random boxes (pillars, slabs, cubes) in a grid with a blocked outer layer."""
+    grid = empty_grid(shape)
+    for _ in range(int(density * 40)):
+        low = rng.integers(0, shape)
+        size = rng.integers(1, np.maximum(np.array(shape) // 2, 2))
+        grid[tuple(slice(a, a + s) for a, s in zip(low, size, strict=True))] = True
+    return grid
+
+
+def random_free_voxel(rng: np.random.Generator, grid: np.ndarray) -> tuple[int, int, int]:
+    free = np.argwhere(~grid)
+    return tuple(int(c) for c in free[rng.integers(len(free))])
+
+
+def test_the_search_gives_the_reference_loops_path_on_random_grids():
+    rng = np.random.default_rng(7)
+    outcomes = {"path": 0, "none": 0}
+    for case in range(300):
+        shape = tuple(int(s) for s in rng.integers(5, 24, 3))
+        grid = random_grid(rng, shape, rng.uniform(0.0, 1.0))
+        if (~grid).sum() < 2:
+            continue
+        start, goal = random_free_voxel(rng, grid), random_free_voxel(rng, grid)
+        cap = int(rng.choice([3, 30, 300, 20000]))
+        expected = reference_search(grid, start, goal, cap)
+        got = astar_search(grid, start, goal, cap)
+        if expected is None:
+            assert got is None, case
+            outcomes["none"] += 1
+        else:
+            np.testing.assert_array_equal(got, expected, err_msg=f"case {case}")
+            outcomes["path"] += 1
+    # Both kinds of outcome were compared, many times.
+    assert outcomes["path"] > 100 and outcomes["none"] > 30
+
+
+def test_on_an_open_grid_equal_costs_tie_as_the_reference():
+    # No obstacles: many shortest paths of equal cost; the heap's tie breaking decides.
+    grid = empty_grid((20, 20, 20))
+    rng = np.random.default_rng(3)
+    for _ in range(40):
+        start, goal = random_free_voxel(rng, grid), random_free_voxel(rng, grid)
+        np.testing.assert_array_equal(
+            astar_search(grid, start, goal), reference_search(grid, start, goal, 20000)
+        )
+
+
+# -- the search cache ---------------------------------------------------------------------
+
+
+def forest_map(rng: np.random.Generator, center=(0.0, 0.0)) -> VoxelMap:
+    voxel_map = VoxelMap(VoxelMapConfig(window_size=6.0, inflation=0.2), center=center)
+    add_pillars(voxel_map, rng, 12)
+    return voxel_map
+
+
+def add_pillars(voxel_map: VoxelMap, rng: np.random.Generator, count: int) -> None:
+    for _ in range(count):
+        x, y = rng.uniform(-4.0, 4.0, 2)
+        z = np.arange(0.0, 2.5, 0.05)
+        points = np.column_stack([np.full_like(z, x), np.full_like(z, y), z])
+        voxel_map.mark_occupied(points + rng.uniform(-0.1, 0.1, (1, 3)))
+
+
+def test_cached_searches_give_the_uncached_paths_as_the_map_changes_and_scrolls():
+    rng = np.random.default_rng(11)
+    voxel_map = forest_map(rng)
+    cache = SearchCache()
+    pairs = [rng.uniform([-2.5, -2.5, 0.3], [2.5, 2.5, 2.4], (2, 3)) for _ in range(12)]
+    compared = 0
+    for step in range(40):
+        if step % 4 == 1:
+            add_pillars(voxel_map, rng, 1)  # the map changes somewhere
+        if step % 10 == 5:
+            voxel_map.recenter(rng.uniform(-0.8, 0.8, 2), force=False)
+            voxel_map.recenter(voxel_map.center + [1.05, 0.0])  # scrolls by whole voxels
+        for start, goal in pairs[step % 3 :: 3]:
+            expected = astar_path(voxel_map, start, goal, 3000)
+            got = astar_path(voxel_map, start, goal, 3000, cache)
+            if expected is None:
+                assert got is None
+            else:
+                np.testing.assert_array_equal(got, expected)
+                compared += 1
+    assert compared > 50
+    # Most repeats were answered from the cache, and some had to be searched again.
+    assert cache.hits > 40 and cache.misses > 20
+
+
+def test_a_change_inside_what_a_search_read_is_not_served_from_the_cache():
+    voxel_map = VoxelMap(VoxelMapConfig(window_size=6.0, inflation=0.1), center=(0.0, 0.0))
+    cache = SearchCache()
+    start, goal = [-1.0, 0.05, 1.0], [1.0, 0.05, 1.0]
+    straight = astar_path(voxel_map, start, goal, cache=cache)
+    assert np.ptp(straight[:, 1]) == 0.0  # free space: straight along x
+    np.testing.assert_array_equal(astar_path(voxel_map, start, goal, cache=cache), straight)
+    assert cache.hits == 1
+    # A wall across the straight path: the cached path would cross it.
+    y, z = np.meshgrid(np.arange(-0.5, 0.5, 0.05), np.arange(0.5, 1.5, 0.05))
+    voxel_map.mark_occupied(np.column_stack([np.zeros(y.size), y.ravel(), z.ravel()]))
+    detour = astar_path(voxel_map, start, goal, cache=cache)
+    assert cache.hits == 1 and not voxel_map.is_occupied(detour).any()
+    np.testing.assert_array_equal(detour, astar_path(voxel_map, start, goal))
+    # A change far from everything the search read keeps the entry.
+    voxel_map.mark_occupied([[2.8, 2.8, 2.0]])
+    np.testing.assert_array_equal(astar_path(voxel_map, start, goal, cache=cache), detour)
+    assert cache.hits == 2
+
+
+def test_a_cache_entry_covers_every_voxel_its_search_read():
+    rng = np.random.default_rng(13)
+    voxel_map = forest_map(rng, center=(0.35, -0.72))
+    for _ in range(25):
+        cache = SearchCache()
+        start, goal = rng.uniform([-2.5, -2.5, 0.3], [2.5, 2.5, 2.4], (2, 3))
+        path = astar_path(voxel_map, start, goal, 3000, cache)
+        if path is None or len(cache) == 0:
+            continue
+        ((key, (low, high, _, _)),) = cache._entries.items()
+        reads = set()
+        ends = np.reshape(key[2:], (2, 3)) - [*voxel_map.lattice_origin, 0]
+        reference_search(voxel_map.inflated.copy(), *(tuple(e) for e in ends), 3000, reads)
+        read = np.stack(np.unravel_index(sorted(reads), voxel_map.inflated.shape), axis=1)
+        read += [*voxel_map.lattice_origin, 0]
+        assert np.all(read >= low) and np.all(read < high)
+        # ... and not much more: the box is the reads' bounding box widened by a voxel.
+        assert np.all(read.min(axis=0) - low <= 1) and np.all(high - read.max(axis=0) <= 2)
+
+
+def test_the_cache_keeps_to_its_byte_budget():
+    rng = np.random.default_rng(5)
+    voxel_map = forest_map(rng)
+    cache = SearchCache(max_bytes=30_000)
+    for _ in range(30):
+        start, goal = rng.uniform([-2.5, -2.5, 0.3], [2.5, 2.5, 2.4], (2, 3))
+        astar_path(voxel_map, start, goal, 3000, cache)
+    assert 0 < len(cache) < 30 and cache._bytes <= 30_000
+    with pytest.raises(ValueError, match="max_bytes"):
+        SearchCache(max_bytes=-1)

@@ -2,8 +2,16 @@
 
 Step costs are the voxel-centre distances (1, sqrt 2, sqrt 3 voxels); the heuristic is the
 exact 26-connected ("diagonal") distance times Ego-Planner's tie breaker 1.0001. Ego-Planner
-stops its search after 0.2 s; a cap on expanded nodes bounds the cost here without timing
-(~7 us per expansion in Python, field notes sec. 10).
+stops its search after 0.2 s; a cap on expanded nodes bounds the cost here without timing.
+
+Fast ways, measured on one core on the closed loop's searches: the expansion loop is
+generated per grid (strides), its 26 neighbours unrolled with their offsets and step
+lengths as constants (~13 % less time than a loop over them; a table of the heuristic
+saved no more). A :class:`SearchCache` remembers searches with the part of the grid
+they read, in lattice coordinates: the replans of one obstacle search between the same
+voxels while the map changes elsewhere (41 % of a closed loop's searches, 27 % of their
+time). Every search gives the plain loop's path (``tests/test_astar3d.py`` keeps that
+loop as the reference).
 """
 
 from __future__ import annotations
@@ -12,6 +20,8 @@ import functools
 import heapq
 import itertools
 import math
+from collections import OrderedDict
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -22,6 +32,7 @@ _SQRT2, _SQRT3 = math.sqrt(2.0), math.sqrt(3.0)
 _TIE_BREAKER = 1.0001
 # The heuristic's weights with the tie breaker folded in.
 _W3, _W2 = _TIE_BREAKER * _SQRT3, _TIE_BREAKER * _SQRT2
+_OFFSETS = tuple(d for d in itertools.product((-1, 0, 1), repeat=3) if d != (0, 0, 0))
 
 
 def _diagonal_distance(dx: int, dy: int, dz: int) -> float:
@@ -62,7 +73,7 @@ def astar_search(
             )
     if max_expansions < 1:
         raise ValueError(f"max_expansions must be >= 1, got {max_expansions}")
-    return _search(blocked.tobytes(), shape, start, goal, max_expansions)
+    return _search(blocked.tobytes(), shape, start, goal, max_expansions)[0]
 
 
 def _search(
@@ -71,66 +82,94 @@ def _search(
     start: tuple[int, int, int],
     goal: tuple[int, int, int],
     max_expansions: int,
-) -> np.ndarray | None:
-    """:func:`astar_search` on the grid's bytes (C order), its arguments checked."""
+) -> tuple[np.ndarray | None, dict[int, int]]:
+    """:func:`astar_search` on the grid's bytes (C order), its arguments checked; also
+    the flat indices of the nodes it reached (keys of the returned dict): every voxel it
+    read lies within one voxel of them or is ``goal``."""
     sy, sz = shape[1] * shape[2], shape[2]
     start_flat = int(start[0]) * sy + int(start[1]) * sz + int(start[2])
     goal_flat = int(goal[0]) * sy + int(goal[1]) * sz + int(goal[2])
     if grid[start_flat] or grid[goal_flat]:
-        return None
+        return None, {start_flat: -1}
+    gx, gy, gz = (int(c) for c in goal)
+    h0 = _TIE_BREAKER * _diagonal_distance(
+        int(start[0]) - gx, int(start[1]) - gy, int(start[2]) - gz
+    )
     # Expanded nodes are marked blocked in a copy (one byte test per neighbour instead
     # of a byte test and a set lookup; the copy costs ~40 us for Ego-Planner's window).
-    closed = bytearray(grid)
-    gx, gy, gz = (int(c) for c in goal)
-    neighbours = _neighbours(sy, sz)
-    cost = {start_flat: 0.0}
-    parent = {start_flat: -1}
-    sx0, sy0, sz0 = (int(c) for c in start)
-    heap = [(_TIE_BREAKER * _diagonal_distance(sx0 - gx, sy0 - gy, sz0 - gz), 0.0, start_flat)]
-    pop, push, known, inf = heapq.heappop, heapq.heappush, cost.get, math.inf
-    expansions = 0
-    while heap:
-        _, g, node = pop(heap)
-        if closed[node]:
-            continue
-        if node == goal_flat:
-            return _unwind(parent, node, sy, sz)
-        closed[node] = 1
-        expansions += 1
-        if expansions > max_expansions:
-            return None
-        x, rest = divmod(node, sy)
-        y, z = divmod(rest, sz)
-        x, y, z = x - gx, y - gy, z - gz  # offsets from the goal
-        for offset, dx, dy, dz, step in neighbours:
-            neighbour = node + offset
-            if closed[neighbour]:
-                continue
-            tentative = g + step
-            if tentative < known(neighbour, inf):
-                cost[neighbour] = tentative
-                parent[neighbour] = node
-                # _diagonal_distance, inlined: this loop is the search's cost.
-                a, b, c = abs(x + dx), abs(y + dy), abs(z + dz)
+    reached, parent = _expansion_loop(sy, sz)(
+        bytearray(grid), start_flat, goal_flat, gx, gy, gz, h0, max_expansions
+    )
+    if reached is None:
+        return None, parent
+    return _unwind(parent, reached, sy, sz), parent
+
+
+@functools.lru_cache(maxsize=8)
+def _expansion_loop(sy: int, sz: int) -> Callable:
+    """The search loop for a grid of strides (sy, sz, 1), its 26 neighbours unrolled
+    with their flat offsets and step lengths as constants.
+
+    ``loop(closed, start, goal, gx, gy, gz, h0, max_expansions)`` returns the goal (or
+    None when the heap empties or the cap is hit) and the parent of every node reached.
+    The heuristic is :func:`_diagonal_distance` times the tie breaker, as the same float
+    operations in the same order.
+    """
+    axes = ("x", "y", "z")
+    neighbours = []
+    for offset_3d in _OFFSETS:
+        dx, dy, dz = offset_3d
+        offset = dx * sy + dy * sz + dz
+        # |offset from the goal| along each axis: precomputed for the axes it keeps.
+        a, b, c = (
+            f"abs({axis} {'-' if d < 0 else '+'} 1)" if d else f"a{axis}"
+            for axis, d in zip(axes, offset_3d, strict=True)
+        )
+        neighbours.append(
+            f"""
+        n = node {"+" if offset >= 0 else "-"} {abs(offset)}
+        if not closed[n]:
+            t = g + {math.sqrt(dx * dx + dy * dy + dz * dz)!r}
+            if t < known(n, inf):
+                cost[n] = t
+                parent[n] = node
+                a, b, c = {a}, {b}, {c}
                 if a > b:
                     a, b = b, a
                 if b > c:
                     b, c = c, b
                     if a > b:
                         a, b = b, a
-                h = _W3 * a + _W2 * (b - a) + _TIE_BREAKER * (c - b)
-                push(heap, (tentative + h, tentative, neighbour))
-    return None
-
-
-@functools.lru_cache(maxsize=8)
-def _neighbours(sy: int, sz: int) -> tuple[tuple[int, int, int, int, float], ...]:
-    """(flat offset, dx, dy, dz, step length) of the 26 neighbours, for strides sy, sz."""
-    return tuple(
-        (dx * sy + dy * sz + dz, dx, dy, dz, math.sqrt(dx * dx + dy * dy + dz * dz))
-        for dx, dy, dz in itertools.product((-1, 0, 1), repeat=3)
-        if (dx, dy, dz) != (0, 0, 0)
-    )
+                push(heap, (t + (W3 * a + W2 * (b - a) + TB * (c - b)), t, n))"""
+        )
+    source = f"""
+def loop(closed, start, goal, gx, gy, gz, h0, max_expansions):
+    cost = {{start: 0.0}}
+    parent = {{start: -1}}
+    heap = [(h0, 0.0, start)]
+    pop, push, known, inf = heappop, heappush, cost.get, math.inf
+    W3, W2, TB = {_W3!r}, {_W2!r}, {_TIE_BREAKER!r}
+    expansions = 0
+    while heap:
+        _, g, node = pop(heap)
+        if closed[node]:
+            continue
+        if node == goal:
+            return node, parent
+        closed[node] = 1
+        expansions += 1
+        if expansions > max_expansions:
+            return None, parent
+        x, rest = divmod(node, {sy})
+        y, z = divmod(rest, {sz})
+        x, y, z = x - gx, y - gy, z - gz  # offsets from the goal
+        ax, ay, az = abs(x), abs(y), abs(z)
+{"".join(neighbours)}
+    return None, parent
+"""
+    namespace = {"heappop": heapq.heappop, "heappush": heapq.heappush, "math": math}
+    exec(compile(source, f"<astar3d loop, strides {sy} {sz}>", "exec"), namespace)
+    return namespace["loop"]
 
 
 def _unwind(parent: dict[int, int], node: int, sy: int, sz: int) -> np.ndarray:
@@ -144,15 +183,93 @@ def _unwind(parent: dict[int, int], node: int, sy: int, sz: int) -> np.ndarray:
     return np.stack([x, y, z], axis=1)
 
 
+class SearchCache:
+    """Recent searches of :func:`astar_path`, each with the part of the grid it read.
+
+    A search's path depends only on its ends, its cap and the voxels it read (those
+    within one voxel of the nodes it reached): when these are the same, so is the path.
+    Entries are kept in lattice coordinates (the window's x and y origin added), as the
+    search is the same wherever the window lies, and the grid's box is compared voxel by
+    voxel before an entry is used. Least recently used entries go first once their boxes
+    and paths take more than ``max_bytes``.
+    """
+
+    def __init__(self, max_bytes: int = 16_000_000) -> None:
+        if max_bytes < 0:
+            raise ValueError(f"max_bytes must be >= 0, got {max_bytes}")
+        self._max_bytes = max_bytes
+        self._bytes = 0
+        self._entries: OrderedDict[tuple, tuple] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def lookup(
+        self, key: tuple, grid: np.ndarray, shift: np.ndarray
+    ) -> tuple[bool, np.ndarray | None]:
+        """(found, path in grid indices) for ``key`` on ``grid``, whose index i is lattice
+        index i + ``shift``."""
+        entry = self._entries.get(key)
+        if entry is not None:
+            low, high, box, path = entry
+            low, high = low - shift, high - shift
+            if np.all(low >= 0) and np.all(high <= grid.shape):
+                window = tuple(slice(a, b) for a, b in zip(low, high, strict=True))
+                if np.array_equal(grid[window], box):
+                    self._entries.move_to_end(key)
+                    self.hits += 1
+                    return True, None if path is None else path - shift
+        self.misses += 1
+        return False, None
+
+    def store(
+        self,
+        key: tuple,
+        grid: np.ndarray,
+        shift: np.ndarray,
+        reached: dict[int, int],
+        goal: tuple[int, int, int],
+        path: np.ndarray | None,
+    ) -> None:
+        """Remember a search on ``grid`` (index i is lattice index i + ``shift``) that
+        reached the flat indices ``reached`` and gave ``path``."""
+        flat = np.fromiter(reached, dtype=np.int64, count=len(reached))
+        nodes = np.stack(np.unravel_index(flat, grid.shape), axis=1)
+        low = np.minimum(nodes.min(axis=0) - 1, goal).clip(0)
+        high = np.minimum(np.maximum(nodes.max(axis=0) + 2, np.add(goal, 1)), grid.shape)
+        box = grid[tuple(slice(a, b) for a, b in zip(low, high, strict=True))].copy()
+        path = None if path is None else path + shift
+        size = box.nbytes + (0 if path is None else path.nbytes)
+        if size > self._max_bytes:
+            return
+        if key in self._entries:
+            self._forget(key)
+        self._entries[key] = (low + shift, high + shift, box, path)
+        self._bytes += size
+        while self._bytes > self._max_bytes:
+            self._forget(next(iter(self._entries)))
+
+    def _forget(self, key: tuple) -> None:
+        _, _, box, path = self._entries.pop(key)
+        self._bytes -= box.nbytes + (0 if path is None else path.nbytes)
+
+
 def astar_path(
-    voxel_map: VoxelMap, start: ArrayLike, goal: ArrayLike, max_expansions: int = 20000
+    voxel_map: VoxelMap,
+    start: ArrayLike,
+    goal: ArrayLike,
+    max_expansions: int = 20000,
+    cache: SearchCache | None = None,
 ) -> np.ndarray | None:
     """A* between two points of W on ``voxel_map``'s inflated grid.
 
     As Ego-Planner does, an end that lies in an inflated voxel is moved toward the other
     end, a voxel at a time, until it is free. Returns (L, 3) voxel centres in W from
     (near) ``start`` to (near) ``goal``, or None when either end is outside the window,
-    the ends cannot be freed, or the search fails.
+    the ends cannot be freed, or the search fails. With ``cache``, a search already
+    made on the same voxels is not made again (the same result).
     """
     start = np.asarray(start, dtype=np.float64).reshape(3)
     goal = np.asarray(goal, dtype=np.float64).reshape(3)
@@ -173,5 +290,15 @@ def astar_path(
         else:
             return None
         ends.append(tuple(int(c) for c in index))
-    path = _search(voxel_map.inflated_bytes(), shape, ends[0], ends[1], max_expansions)
+    if cache is None:
+        path = _search(voxel_map.inflated_bytes(), shape, ends[0], ends[1], max_expansions)[0]
+    else:
+        shift = np.array([*voxel_map.lattice_origin, 0])
+        key = (shape, max_expansions, *(np.add(ends, shift).ravel().tolist()))
+        found, path = cache.lookup(key, blocked, shift)
+        if not found:
+            path, reached = _search(
+                voxel_map.inflated_bytes(), shape, ends[0], ends[1], max_expansions
+            )
+            cache.store(key, blocked, shift, reached, ends[1], path)
     return None if path is None else voxel_map.voxel_centers(path)

@@ -79,7 +79,7 @@ class EgoReplanFsm:
 
     Attributes:
         planner: the replan algorithm (shareable between flights: it holds only the
-            CasADi Functions).
+            CasADi Functions and a cache of A* searches checked against the map).
         map: the local voxel map.
         trajectory: the plan being flown (absolute time).
         mode: the FSM state.
@@ -225,7 +225,11 @@ class EgoReplanFsm:
         for options in tries:
             if "guide" in options:
                 options["guide"] = astar_path(
-                    self.map, start_state[0], target, self.config.astar_max_expansions
+                    self.map,
+                    start_state[0],
+                    target,
+                    self.config.astar_max_expansions,
+                    self.planner.search_cache,
                 )
                 if options["guide"] is None:
                     continue

@@ -288,6 +288,12 @@ class VoxelMap:
         return np.array([*(self._origin * self._res), self._config.z_min])
 
     @property
+    def lattice_origin(self) -> tuple[int, int]:
+        """Lattice index (x, y) of the window's first voxel: padded index i in x is
+        lattice voxel i - padding + lattice_origin[0] (covering [i res, (i + 1) res))."""
+        return int(self._origin[0]), int(self._origin[1])
+
+    @property
     def center(self) -> np.ndarray:
         """W position (m) of the window's centre in x and y."""
         return (self._origin + np.array(self._shape[:2]) / 2.0) * self._res
