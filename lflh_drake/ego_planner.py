@@ -48,6 +48,10 @@ Collision distance d_ij (``collision_model``):
 - ``"ellipse"``: the first-order distance to the scaled ellipse, (g - 1) / |grad g| with
   g = |(Q - c) / s| (exact for discs and on the axes). Closer to the true distance, but
   non-convex: the plan may pass either side, and x*(p) jumps between branches.
+- ``"exact"``: the true Euclidean signed distance from Q_i to the ellipse
+  (:func:`ellipse_signed_distance`, Newton's method on the nearest-point multiplier,
+  unrolled so that CasADi differentiates it). Non-convex like ``"ellipse"``; no
+  over- or under-statement of the gap for elongated obstacles.
 
 Measured on 32 recorded 2 m/s plans, Adam (lr 0.05, 200 steps) on the centres and sizes
 of 10 obstacles through :func:`ego_plan`, per-plan position RMSE after / before: anchor
@@ -91,9 +95,9 @@ H_xx^-1 dL/dx, ~0.1 ms per 2D plan. Failed samples get zero gradients and valid 
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -103,7 +107,8 @@ from lflh_drake import bspline
 from lflh_drake.datasets import PLAN_DT, PLAN_LENGTH
 from lflh_drake.geometry import Obstacles2D
 
-CollisionModel = Literal["anchor", "ellipse"]
+CollisionModel = Literal["anchor", "ellipse", "exact"]
+COLLISION_MODELS = ("anchor", "ellipse", "exact")
 SolverName = Literal["sqpmethod", "ipopt"]
 FeasibilityNorm = Literal["speed", "axis"]
 
@@ -111,6 +116,7 @@ _DEFAULT_OBSTACLE_SLOTS = {2: 10, 3: 15}
 # Relative scale of the smoothing inside norms (keeps sqrt and 1/x finite at a centre).
 _NORM_EPSILON = 1e-3
 _MAP_CACHE_SIZE = 12
+T = TypeVar("T")  # an array of CasADi or torch, for formulas shared by both
 
 
 @dataclass(frozen=True)
@@ -175,9 +181,9 @@ class EgoPlannerConfig:
                 raise ValueError(f"EgoPlannerConfig.{name} must be >= 0")
         if self.smoothness_weight == 0.0:
             raise ValueError("smoothness_weight must be > 0: it makes the problem well posed")
-        if self.collision_model not in ("anchor", "ellipse"):
+        if self.collision_model not in COLLISION_MODELS:
             raise ValueError(
-                f"collision_model must be 'anchor' or 'ellipse', got {self.collision_model!r}"
+                f"collision_model must be one of {COLLISION_MODELS}, got {self.collision_model!r}"
             )
         if self.feasibility_norm not in ("speed", "axis"):
             raise ValueError(
@@ -352,6 +358,57 @@ def plan_targets(
     acceleration = tangential[:, None] * heading[:, 0] + normal[:, None] * left
     start_state = np.stack([plans[:, 0, :2], velocities[:, 0], acceleration], axis=1)
     return PlanTargets(start_state, plans[:, -1, :2].copy(), plans[:, :, :2].copy(), velocities)
+
+
+# Newton steps of :func:`ellipse_signed_distance`: from its start, 8 reach round-off
+# outside any axis-aligned ellipse up to 5:1 (measured against 60 steps); 10 also inside,
+# except within ~0.2 minor semi-axes of the centre (deep in a collision).
+EXACT_DISTANCE_ITERATIONS = 10
+
+
+def ellipse_signed_distance(
+    offset: Sequence[T],
+    semi_axes: Sequence[T],
+    sqrt: Callable[[T], T],
+    maximum: Callable[[T, T], T],
+    iterations: int = EXACT_DISTANCE_ITERATIONS,
+) -> T:
+    """True signed Euclidean distance (m) from points to an axis-aligned ellipse(oid).
+
+    One formula for CasADi (the decoder's ``"exact"`` collision model) and torch (the
+    hallucination losses and metrics): ``offset`` and ``semi_axes`` are the D coordinates of
+    the point minus the centre and of the semi-axes s (m), as arrays of either library
+    that broadcast; ``sqrt`` and ``maximum`` are that library's elementwise functions.
+
+    The nearest surface point is x_i = s_i^2 q_i / (t + s_i^2), where t solves
+    F(t) = sum (s_i q_i / (t + s_i^2))^2 - 1 = 0 on t > -min s_i^2. There F is convex and
+    decreasing, so Newton's method from a start with F >= 0 (t0 = max_i s_i |q_i| - s_i^2,
+    exact on the axes and for circles) rises monotonically to the root. Deep inside, near
+    the major axis (the medial axis), the root hugs the pole and the start may lie right
+    of it; there the steps are kept right of the pole, and the distance is finite and
+    negative but only approximate. The distance
+    |q - x| = |t| |q / (t + s^2)| carries t's sign: negative inside. q_i^2 is smoothed by
+    (1e-4 s_i)^2 / D, so the centre is finite (the distance there is off by ~1e-8 s).
+    """
+    dim = len(offset)
+    squares = [q**2 + (1e-4 * s) ** 2 / dim for q, s in zip(offset, semi_axes, strict=True)]
+    axes2 = [s**2 for s in semi_axes]
+    t = None
+    for q2, s, s2 in zip(squares, semi_axes, axes2, strict=True):
+        on_axis = s * sqrt(q2) - s2
+        t = on_axis if t is None else maximum(t, on_axis)
+    pole = None
+    for s2 in axes2:
+        pole = -s2 if pole is None else maximum(pole, -s2)
+    t = maximum(t, (1.0 - 1e-3) * pole)  # strictly right of the pole
+    for _ in range(iterations):
+        terms = [s2 * q2 / (t + s2) ** 2 for q2, s2 in zip(squares, axes2, strict=True)]
+        value = sum(terms) - 1.0
+        slope = -2.0 * sum(term / (t + s2) for term, s2 in zip(terms, axes2, strict=True))
+        # Deep inside, near the major axis, the start can lie right of the root, and a
+        # step from there may pass the pole: it stops halfway to it (never binding outside).
+        t = maximum(t - value / slope, 0.5 * (t + pole))
+    return t * sqrt(sum(q2 / (t + s2) ** 2 for q2, s2 in zip(squares, axes2, strict=True)))
 
 
 def _smooth_hinge(z: ca.SX, width: float) -> ca.SX:
@@ -537,11 +594,18 @@ class EgoPlanner:
                 length = ca.sqrt(ca.sum2(offset**2) + _NORM_EPSILON**2)
                 radius = length / ca.sqrt(ca.sum2((offset / axes) ** 2) + isotropic)
                 distance = ca.sum2((points - center) * offset) / length - radius
-            else:
+            elif config.collision_model == "ellipse":
                 scaled = (points - center) / axes
                 level = ca.sqrt(ca.sum2(scaled**2) + _NORM_EPSILON**2)
                 gradient_norm = ca.sqrt(ca.sum2((scaled / axes) ** 2) + isotropic)
                 distance = (level - 1.0) * level / gradient_norm
+            else:
+                distance = ellipse_signed_distance(
+                    [points[:, i] - centers[j, i] for i in range(dim)],
+                    [semi_axes[j, i] for i in range(dim)],
+                    ca.sqrt,
+                    ca.fmax,
+                )
             penetration = _smooth_hinge(config.clearance - distance, config.hinge_smoothing)
             collision = collision + mask[j] * ca.sumsqr(penetration)
 
@@ -578,7 +642,7 @@ class EgoPlanner:
                 "max_iter_ls": 30,
                 "error_on_fail": False,
             }
-            if config.collision_model == "ellipse":
+            if config.collision_model in ("ellipse", "exact"):
                 # Non-convex: reflect negative Hessian eigenvalues into a descent step.
                 options["convexify_strategy"] = "eigen-reflect"
         self._solver = ca.nlpsol("ego_planner", config.solver, nlp, options)

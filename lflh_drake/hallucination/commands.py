@@ -12,15 +12,21 @@ import numpy as np
 from lflh_drake.models import resolve_model
 from lflh_drake.models.cards import card_path
 
+# The choices of setups.PRESETS and ego_planner.COLLISION_MODELS, spelled out so that
+# building the parser imports neither torch nor CasADi (a test ties them).
+PRESET_NAMES = ("authors", "tight")
+DECODER_COLLISION_MODELS = ("anchor", "ellipse", "exact")
+
 
 def _train(args: argparse.Namespace) -> int:
     from lflh_drake.hallucination.plotting import save_hallucination_figure
-    from lflh_drake.hallucination.setups import plans_file_robot, setup_for_robot
+    from lflh_drake.hallucination.setups import plans_file_robot, preset_configs, setup_for_robot
     from lflh_drake.hallucination.training import (
         TrainingConfig,
         load_hallucinator,
         train_hallucinator,
     )
+    from lflh_drake.robots import JACKAL
 
     training = TrainingConfig(
         epochs=args.epochs,
@@ -30,14 +36,23 @@ def _train(args: argparse.Namespace) -> int:
         max_plans=args.max_plans,
     )
     setup = setup_for_robot(plans_file_robot(args.plans))
-    overrides = {"max_velocity": args.max_velocity, "clearance": args.decoder_clearance}
-    decoder = dataclasses.replace(
-        setup.decoder, **{key: value for key, value in overrides.items() if value is not None}
+    model, decoder = preset_configs(setup, args.preset)
+    decoder = _replace_given(
+        decoder,
+        max_velocity=args.max_velocity,
+        clearance=args.decoder_clearance,
+        collision_model=args.decoder_collision,
+        collision_weight=args.decoder_collision_weight,
     )
+    model = _replace_given(model, clearance=args.clearance, collision_margin=args.collision_margin)
+    if args.collision_footprint is not None:
+        # HallucinationConfig refuses a box for 3D plans, naming the field.
+        box = JACKAL.footprint if args.collision_footprint == "box" else None
+        model = dataclasses.replace(model, footprint=box)
     out = train_hallucinator(
         args.plans,
         args.out,
-        setup.model,
+        model,
         decoder,
         training,
         resume=args.resume,
@@ -54,6 +69,13 @@ def _train(args: argparse.Namespace) -> int:
         for path in save_hallucination_figure(figure, load_hallucinator(out), held_out, args.seed):
             print(f"wrote {path}")
     return 0
+
+
+def _replace_given(config, **fields):
+    """``config`` with the fields given on the command line (not None) replaced."""
+    return dataclasses.replace(
+        config, **{key: value for key, value in fields.items() if value is not None}
+    )
 
 
 def _eval(args: argparse.Namespace) -> int:
@@ -78,7 +100,17 @@ def _eval(args: argparse.Namespace) -> int:
         "no_obstacle_cross_track_rmse_m",
         "valid_fraction",
         "n_plans",
+        "decoder_sink_p50_m",
+        "decoder_sink_p90_m",
+        "obstacle_distance_p10_m",
+        "obstacle_distance_p50_m",
+        "footprint_gap_p10_m",
+        "footprint_gap_p50_m",
+        "centre_valid_fraction",
+        "footprint_valid_fraction",
     ):
+        if key not in metrics:  # the footprint's keys are 2D only
+            continue
         print(
             f"{key:>32}: {metrics[key]:.4f}"
             if isinstance(metrics[key], float)
@@ -117,10 +149,52 @@ def add_hallucinate_parser(verbs: argparse._SubParsersAction) -> argparse.Argume
         "--max-velocity", type=float, default=None, help="decoder's v_max (m/s; default: 2.0)"
     )
     train.add_argument(
+        "--preset",
+        choices=PRESET_NAMES,
+        default="authors",
+        help="decoder and collision regulariser (setups.PRESETS): authors (the robot's "
+        "defaults) or tight (Jackal: a stiff decoder at a 0.6 m safety distance, the "
+        "regulariser and validity on the footprint box); the flags below override it",
+    )
+    train.add_argument(
         "--decoder-clearance",
+        "--safety-distance",
+        dest="decoder_clearance",
         type=float,
         default=None,
-        help="decoder's safety distance (m; default: the robot's, see setups.py)",
+        metavar="M",
+        help="decoder's safety distance (m; default: the preset's, see setups.py)",
+    )
+    train.add_argument(
+        "--decoder-collision",
+        choices=DECODER_COLLISION_MODELS,
+        default=None,
+        help="decoder's collision distance: anchor (convexified, default), ellipse "
+        "(first-order) or exact (the true ellipse distance)",
+    )
+    train.add_argument(
+        "--decoder-collision-weight",
+        type=float,
+        default=None,
+        metavar="LC",
+        help="decoder's collision weight lambda_c (Ego-Planner's 0.5 by default)",
+    )
+    train.add_argument(
+        "--collision-footprint",
+        choices=("centre", "box"),
+        default=None,
+        help="measure the regulariser's and the validity check's clearance c from the "
+        "plan's centre line or from the robot's box at each pose (2D)",
+    )
+    train.add_argument(
+        "--clearance", type=float, default=None, metavar="M", help="c (m) of the regulariser"
+    )
+    train.add_argument(
+        "--collision-margin",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the regulariser acts from c + this (m)",
     )
     train.add_argument("--resume", action="store_true", help="continue from DIR/checkpoint.pt")
     train.add_argument(

@@ -14,11 +14,17 @@
   size Gaussian from the size prior (mean 0.3 m, variance 0.0025 m^2, mapped to the
   pre-softplus variable by the delta method);
 - collision: sum of max(c - d, 0)^2 over obstacle/plan-point pairs and obstacle pairs.
+  With ``HallucinationConfig.footprint`` set, d of an obstacle and a plan point is the gap
+  between the ellipse and the robot's box at that pose (:func:`footprint_gaps`), so that
+  c asks for room beside the robot, not beside its centre line.
 
 Distances to axis-aligned ellipses (2D) and ellipsoids (3D) use the first-order estimate
 f / |grad f| of f(q) = |q / s| - 1, the same formula as
 ``lflh_drake.geometry.signed_distance_to_obstacles`` (a test ties the two): exact for
 discs and spheres and on the boundary, conservative outside.
+:func:`exact_ellipse_distances` gives the true Euclidean distance (the decoder's
+``"exact"`` collision model, one formula in :func:`lflh_drake.ego_planner.ellipse_signed_distance`);
+the footprint gap and the metrics of :mod:`lflh_drake.hallucination.training` use it.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ import math
 import torch
 from torch.nn import functional
 
+from lflh_drake.ego_planner import ellipse_signed_distance
 from lflh_drake.hallucination.model import HallucinationConfig, ObstacleDistribution
 
 # Straight plans have ~zero lateral spread; the fitted location prior keeps this floor.
@@ -43,6 +50,60 @@ def ellipse_distances(
     scaled_norm = torch.linalg.vector_norm(scaled, dim=-1).clamp_min(1e-9)
     gradient_norm = torch.linalg.vector_norm(scaled / semi_axes[:, None], dim=-1).clamp_min(1e-12)
     return scaled_norm * (scaled_norm - 1.0) / gradient_norm
+
+
+def exact_ellipse_distances(
+    points: torch.Tensor, centers: torch.Tensor, semi_axes: torch.Tensor
+) -> torch.Tensor:
+    """True signed distances (B, N, K) (m) from points (B, N, D) to ellipses (B, K, D)."""
+    offsets = points[:, :, None, :] - centers[:, None, :, :]
+    axes = semi_axes[:, None, :, :].expand_as(offsets)
+    return ellipse_signed_distance(
+        list(offsets.unbind(-1)), list(axes.unbind(-1)), torch.sqrt, torch.maximum
+    )
+
+
+def footprint_gaps(
+    poses: torch.Tensor,
+    footprint: tuple[float, float],
+    centers: torch.Tensor,
+    semi_axes: torch.Tensor,
+) -> torch.Tensor:
+    """Signed gaps (B, N, K) (m) between the robot's box at poses (B, N, 3) (x, y, yaw) and
+    2D ellipses (B, K, 2); negative where they overlap.
+
+    Two convex sets apart are nearest either at a corner of the box (its true distance to
+    the ellipse) or at a face: there the ellipse's nearest point is its extreme point
+    against the face's normal n, c - S^2 n / |S n|, at the box's signed distance (as
+    :func:`lflh_drake.footprint.disc_distances`, which is >= the face's gap where that
+    point does not lie over the face). The smaller of the 4 + 4 candidates is the exact
+    gap; in an overlap it is negative (a corner inside the ellipse or an extreme point
+    inside the box)."""
+    half = 0.5 * torch.as_tensor(footprint, dtype=poses.dtype)
+    cos_yaw, sin_yaw = torch.cos(poses[..., 2]), torch.sin(poses[..., 2])
+    heading = torch.stack([cos_yaw, sin_yaw], dim=-1)  # (B, N, 2)
+    left = torch.stack([-sin_yaw, cos_yaw], dim=-1)
+    signs = torch.tensor([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]], dtype=poses.dtype)
+    corners = (
+        poses[:, :, None, :2]
+        + (signs[:, :1] * half[0])[None, None] * heading[:, :, None]
+        + (signs[:, 1:] * half[1])[None, None] * left[:, :, None]
+    )  # (B, N, 4, 2)
+    batch, count = poses.shape[:2]
+    corner_gaps = exact_ellipse_distances(corners.reshape(batch, 4 * count, 2), centers, semi_axes)
+    corner_gaps = corner_gaps.reshape(batch, count, 4, -1).amin(dim=2)
+    normals = torch.stack([heading, -heading, left, -left], dim=2)  # (B, N, 4, 2)
+    scaled = semi_axes[:, None, :, None, :] * normals[:, :, None]  # (B, N, K, 4, 2)
+    extreme = centers[:, None, :, None, :] - semi_axes[:, None, :, None, :] * scaled / (
+        torch.linalg.vector_norm(scaled, dim=-1, keepdim=True)
+    )
+    offsets = extreme - poses[:, :, None, None, :2]
+    along = (offsets * heading[:, :, None, None]).sum(-1).abs() - half[0]
+    across = (offsets * left[:, :, None, None]).sum(-1).abs() - half[1]
+    # The 1e-18 keeps sqrt's slope finite on the box's faces (the gap is off by 1e-9 m).
+    outside = torch.sqrt(functional.relu(along) ** 2 + functional.relu(across) ** 2 + 1e-18)
+    face_gaps = (outside + torch.maximum(along, across).clamp_max(0.0)).amin(dim=-1)
+    return torch.minimum(corner_gaps, face_gaps)
 
 
 def obstacle_pair_distances(centers: torch.Tensor, semi_axes: torch.Tensor) -> torch.Tensor:
@@ -63,9 +124,18 @@ def collision_loss(
     semi_axes: torch.Tensor,
     clearance: float,
     pair_weight: float,
+    footprint: tuple[float, float] | None = None,
 ) -> torch.Tensor:
-    """(B,) sum of squared clearance violations, plan-obstacle plus weighted pairs."""
-    plan_term = functional.relu(clearance - ellipse_distances(plan_positions, centers, semi_axes))
+    """(B,) sum of squared clearance violations, plan-obstacle plus weighted pairs.
+
+    ``plan_positions`` (B, N, D) are the plan's points; with ``footprint`` (length, width)
+    they are its poses (B, N, 3), and the plan-obstacle distance is the box's gap
+    (:func:`footprint_gaps`)."""
+    if footprint is None:
+        distances = ellipse_distances(plan_positions, centers, semi_axes)
+    else:
+        distances = footprint_gaps(plan_positions, footprint, centers, semi_axes)
+    plan_term = functional.relu(clearance - distances)
     loss = plan_term.pow(2).sum(dim=(1, 2))
     if pair_weight > 0.0 and centers.shape[1] > 1:
         k = centers.shape[1]

@@ -71,12 +71,24 @@ class HallucinationConfig:
     initial_lateral_offset: float = 0.9
     # Sampled sizes keep the surface facing the plan in place (ObstacleDistribution).
     surface_anchored: bool = False
+    # None: c is measured from the plan's centre line. (length, width) (m, 2D only): c is
+    # the gap from the robot's box at each pose of the plan, in the collision regulariser
+    # and the validity check (the robot fits with c to spare).
+    footprint: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.dim not in PLAN_CHANNELS:
             raise ValueError(f"HallucinationConfig.dim must be 2 or 3, got {self.dim}")
         if self.num_obstacles < 1 or self.plan_stride < 1:
             raise ValueError("num_obstacles and plan_stride must be >= 1")
+        if self.footprint is not None:
+            footprint = tuple(float(x) for x in self.footprint)
+            if self.dim != 2 or len(footprint) != 2 or min(footprint) <= 0.0:
+                raise ValueError(
+                    "HallucinationConfig.footprint must be None or (length, width) > 0 m "
+                    f"of a 2D robot, got {self.footprint} with dim = {self.dim}"
+                )
+            object.__setattr__(self, "footprint", footprint)
 
     @property
     def plan_columns(self) -> int:
@@ -89,8 +101,8 @@ class HallucinationConfig:
     @classmethod
     def from_dict(cls, values: dict) -> HallucinationConfig:
         known = {k: v for k, v in values.items() if k in cls.__dataclass_fields__}
-        for key in ("channels", "kernels"):
-            if key in known:
+        for key in ("channels", "kernels", "footprint"):
+            if known.get(key) is not None:
                 known[key] = tuple(known[key])
         return cls(**known)
 

@@ -21,6 +21,7 @@ code path for D = 2 and D = 3.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ from lflh_drake.datasets import jackal as jackal_plans
 from lflh_drake.datasets import quadrotor as quadrotor_plans
 from lflh_drake.ego_planner import EgoPlannerConfig
 from lflh_drake.hallucination.model import HallucinationConfig
+from lflh_drake.robots import JACKAL
 
 # Ego-Planner's collision term is a soft penalty: its plans sink into the clearance zone
 # until collision and smoothness forces balance, about 0.25-0.35 m short of a 0.5 m
@@ -129,6 +131,48 @@ SETUPS = {
         load_quadrotor_plans,
     ),
 }
+
+
+# Named (model, decoder) changes to a robot's setup, ``lflh hallucinate train --preset``.
+# "authors": the setup as it is. "tight" (Jackal): obstacles that explain the plans from
+# close by (issue 12): a decoder 10 x stiffer than Ego-Planner's (lambda_c 5.0) at a
+# 0.6 m safety distance, so its re-plans sink little into it, and the regulariser and
+# validity check on the robot's box, so that c = 5 cm (the ``tight`` synthesis filter's)
+# means the robot fits with 5 cm to spare. Measured on held-out plans: README.
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "authors": {},
+    "tight": {
+        jackal_plans.ROBOT: {
+            "model": {
+                "footprint": JACKAL.footprint,
+                "clearance": 0.05,
+                "collision_margin": 0.05,
+            },
+            "decoder": {"clearance": 0.6, "collision_weight": 5.0},
+        }
+    },
+}
+
+
+def preset_configs(
+    setup: HallucinationSetup, preset: str
+) -> tuple[HallucinationConfig, EgoPlannerConfig]:
+    """(model, decoder) of ``setup`` changed as :data:`PRESETS` ``[preset]`` says;
+    ValueError naming the preset and the robot where it has none for that robot."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown hallucination preset {preset!r}; known: {sorted(PRESETS)}")
+    if not PRESETS[preset]:
+        return setup.model, setup.decoder
+    if setup.robot not in PRESETS[preset]:
+        raise ValueError(
+            f"hallucination preset {preset!r} is defined for {sorted(PRESETS[preset])}, "
+            f"not for the {setup.robot} plans given"
+        )
+    changes = PRESETS[preset][setup.robot]
+    return (
+        dataclasses.replace(setup.model, **changes.get("model", {})),
+        dataclasses.replace(setup.decoder, **changes.get("decoder", {})),
+    )
 
 
 class ConfigurationMismatchError(PlanFileError):

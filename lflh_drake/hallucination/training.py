@@ -36,6 +36,8 @@ from lflh_drake.hallucination.losses import (
     collision_loss,
     cross_track_errors,
     ellipse_distances,
+    exact_ellipse_distances,
+    footprint_gaps,
     prior_loss,
     reconstruction_errors,
 )
@@ -164,11 +166,12 @@ def hallucination_losses(
     recorded_positions = plan_positions(batch.plans)
     prior = prior_loss(distribution, centers, recorded_positions, config).mean()
     collision = collision_loss(
-        recorded_positions,
+        recorded_positions if config.footprint is None else batch.plans[..., :3],
         centers,
         semi_axes,
         config.clearance + config.collision_margin,
         config.pair_collision_weight,
+        config.footprint,
     ).mean()
     loss = (
         reconstruction
@@ -510,16 +513,42 @@ def evaluate_hallucinator(
     baseline, without obstacles. Errors are measured at the model's plan points (every
     ``plan_stride``-th recorded point); cross-track errors are the part normal to the
     plan's direction of travel (:func:`~lflh_drake.hallucination.model.plan_tangents`).
-    A set is valid when every recorded point of the plan keeps the clearance c from it.
+    A set is valid when every recorded point of the plan keeps the clearance c from it
+    (with ``config.footprint``: when the robot's box at every pose keeps c from it, as the
+    synthesis' footprint filter tests it).
+
+    How close the obstacles come, by the true distance (:func:`exact_ellipse_distances`;
+    percentiles over plans):
+
+    - ``decoder_sink_p50_m``, ``decoder_sink_p90_m``: the decoder's safety distance minus
+      the nearest distance from the re-plan (its 2.48 s of samples) to the set, over solved
+      plans: how deep the re-plans sink into their clearance (< 0: they stay outside);
+    - ``obstacle_distance_p10_m``, ``obstacle_distance_p50_m``: the nearest distance from
+      the recorded plan's centre line to the set;
+    - 2D only: ``footprint_gap_p10_m``, ``footprint_gap_p50_m``, the same from the robot's
+      box (:func:`footprint_gaps`); ``centre_valid_fraction`` and
+      ``footprint_valid_fraction``, the share of sets the synthesis filters of the
+      ``authors`` and ``tight`` presets (:data:`lflh_drake.synthesis.SYNTHESIS_PRESETS`:
+      0.5 m from the centre line, 5 cm from the box) keep.
     """
     recorded = dataset.plans if max_plans is None else dataset.plans[:max_plans]
     plans = model_plans(recorded, hallucinator.encoder.config, "plans")
     data = PlanTensors.from_plans(plans)
     planner = EgoPlanner(hallucinator.decoder_config)
     config = hallucinator.encoder.config
+    planar = config.dim == 2  # a footprint is 2D only (HallucinationConfig)
+    if planar:
+        from lflh_drake.geometry import Obstacles2D
+        from lflh_drake.synthesis import SYNTHESIS_PRESETS, clear_of_plan
+
+        filters = {key: SYNTHESIS_PRESETS[key] for key in ("authors", "tight")}
+        if config.footprint is not None:  # the model's own validity: its box at its c
+            own = dataclasses.replace(filters["tight"], footprint=config.footprint)
     generator = torch.Generator().manual_seed(seed)
     sums = {"recon": 0.0, "base": 0.0, "recon_cross": 0.0, "base_cross": 0.0}
     valid_sets = points = solved = failed = 0
+    kept = {key: 0 for key in ("authors", "tight")}
+    nearest: dict[str, list[np.ndarray]] = {"sink": [], "plan": [], "box": []}
     starts = range(0, len(data), batch_size)
     if progress:
         from tqdm import tqdm
@@ -548,12 +577,31 @@ def evaluate_hallucinator(
             points += int(both.sum()) * target.shape[1]
             solved += int(both.sum())
             index = slice(start, start + len(batch))
-            recorded_points = plan_positions(torch.as_tensor(recorded[index], dtype=torch.float64))
-            clearance = ellipse_distances(recorded_points, centers, semi_axes).amin(dim=(1, 2))
-            valid_sets += int((clearance >= config.clearance).sum())
+            recorded_plans = torch.as_tensor(recorded[index], dtype=torch.float64)
+            recorded_points = plan_positions(recorded_plans)
+            if config.footprint is None:
+                clearance = ellipse_distances(recorded_points, centers, semi_axes)
+                valid_sets += int((clearance.amin(dim=(1, 2)) >= config.clearance).sum())
+            decoded = exact_ellipse_distances(positions, centers, semi_axes).amin(dim=(1, 2))
+            nearest["sink"].append((hallucinator.decoder_config.clearance - decoded)[both].numpy())
+            exact = exact_ellipse_distances(recorded_points, centers, semi_axes)
+            nearest["plan"].append(exact.amin(dim=(1, 2)).numpy())
+            if planar:
+                box = filters["tight"].footprint
+                gaps = footprint_gaps(recorded_plans[..., :3], box, centers, semi_axes)
+                nearest["box"].append(gaps.amin(dim=(1, 2)).numpy())
+                for plan, c, s in zip(
+                    recorded[index], centers.numpy(), semi_axes.numpy(), strict=True
+                ):
+                    obstacles = Obstacles2D(c, s, np.zeros(len(c)))
+                    for key, synthesis in filters.items():
+                        kept[key] += clear_of_plan(plan, obstacles, synthesis, synthesis.clearance)
+                    if config.footprint is not None:
+                        valid_sets += clear_of_plan(plan, obstacles, own, config.clearance)
     if points == 0:
         raise RuntimeError("every decoder solve failed; no metrics can be computed")
-    return {
+    sink, plan_distance = np.concatenate(nearest["sink"]), np.concatenate(nearest["plan"])
+    metrics = {
         "recon_rmse_m": float(np.sqrt(sums["recon"] / points)),
         "no_obstacle_rmse_m": float(np.sqrt(sums["base"] / points)),
         "recon_cross_track_rmse_m": float(np.sqrt(sums["recon_cross"] / points)),
@@ -562,4 +610,17 @@ def evaluate_hallucinator(
         "n_plans": len(data),
         "n_solved": solved,
         "failed_solves": failed,
+        "decoder_sink_p50_m": float(np.percentile(sink, 50)),
+        "decoder_sink_p90_m": float(np.percentile(sink, 90)),
+        "obstacle_distance_p10_m": float(np.percentile(plan_distance, 10)),
+        "obstacle_distance_p50_m": float(np.percentile(plan_distance, 50)),
     }
+    if planar:
+        box_gap = np.concatenate(nearest["box"])
+        metrics.update(
+            footprint_gap_p10_m=float(np.percentile(box_gap, 10)),
+            footprint_gap_p50_m=float(np.percentile(box_gap, 50)),
+            centre_valid_fraction=kept["authors"] / len(data),
+            footprint_valid_fraction=kept["tight"] / len(data),
+        )
+    return metrics
