@@ -27,6 +27,7 @@ from lflh_drake.evaluation import (
     add_realism_arguments,
     realism_overrides_from_args,
 )
+from lflh_drake.realism import PLANTS
 from lflh_drake.robots import FOOTPRINTS
 from lflh_drake.synthesis import add_synthesis_arguments
 from lflh_drake.uav.pipeline import add_quadrotor_pipeline_arguments
@@ -73,10 +74,18 @@ def run_pipeline(args: argparse.Namespace) -> int:
     out = Path(args.out)
     started = time.perf_counter()
     progress = not args.quiet
-    _stage(1, f"collect {args.minutes:g} simulated min at {args.max_speed} m/s", started)
+    _stage(
+        1,
+        f"collect {args.minutes:g} simulated min at {args.max_speed} m/s "
+        f"({args.collect_plant} plant)",
+        started,
+    )
     plans_path = out / "plans" / "plans.npz"
     settings = CollectionSettings(
-        max_speed=float(args.max_speed), minutes=args.minutes, seed=args.seed
+        max_speed=float(args.max_speed),
+        minutes=args.minutes,
+        seed=args.seed,
+        plant=args.collect_plant,
     )
     save_plans(plans_path, run_collection(settings, progress=progress))
     _stage(2, "learn hallucination g_psi", started)
@@ -233,6 +242,13 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     pipeline.add_argument("--indices", default="0:300:10", help="worlds to evaluate")
     pipeline.add_argument(
         "--worlds", default="barn", help="'barn', 'tuning' or a world set .npz to evaluate on"
+    )
+    pipeline.add_argument(
+        "--collect-plant",
+        default="kinematic",
+        choices=list(PLANTS),
+        help="the robot the open-space data is driven with (default kinematic; "
+        "multibody: the Jackal of --realism jackal)",
     )
     add_deployment_arguments(pipeline)
     add_realism_arguments(pipeline)

@@ -12,11 +12,15 @@ def test_pipeline_writes_every_stage(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["pipeline", "--max-speed", "1.0", "--out", str(out), "--minutes", "0.3"]
     args += ["--hallucination-epochs", "1", "--planner-epochs", "1", "--indices", "60"]
+    args += ["--collect-plant", "multibody", "--action-lead", "0.2"]
     assert main([*args, "--workers", "1", "--quiet"]) == 0
-    assert np.load(out / "plans" / "plans.npz")["plans"].shape[1:] == (125, 5)
+    plans = np.load(out / "plans" / "plans.npz")
+    assert plans["plans"].shape[1:] == (125, 5)
+    assert json.loads(str(plans["settings"]))["plant"] == "multibody"
     assert (out / "hallucination" / "hallucinator.pt").is_file()
     training_set = np.load(out / "training_set" / "training_set.npz")
     assert training_set["scans"].shape[1] == 720 and len(training_set["actions"]) > 0
+    assert json.loads(str(training_set["settings"]))["action_index"] == 10
     assert (out / "planner.pt").is_file()
     summary = json.loads((out / "evaluation" / "summary.json").read_text())
     assert summary["runs"] == 1
@@ -63,6 +67,7 @@ def test_quadrotor_pipeline_refuses_another_speed(capsys):
     [
         (["--robot", "quadrotor"], ["--deployment", "authors"]),
         (["--robot", "quadrotor"], ["--worlds", "tuning"]),
+        (["--robot", "quadrotor"], ["--collect-plant", "multibody"]),
         (["--max-speed", "2.0"], ["--trials", "3"]),
         (["--max-speed", "2.0"], ["--policy", "random"]),
     ],
