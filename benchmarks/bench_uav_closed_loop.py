@@ -116,6 +116,11 @@ def main() -> None:
         f"{planner.get('num_replans')} replans ({planner.get('num_failures')} failed), "
         f"{planner.get('num_emergency_stops')} emergency stops"
     )
+    cache = flight.planner.search_cache
+    print(
+        f"A* searches: {cache.hits + cache.misses} ({cache.hits} answered by the search "
+        "cache, the map unchanged where they had read it)"
+    )
     components = [
         ("camera (160x120 rays of 640x480, 30 Hz)", _spent["camera"], _calls["camera"]),
         ("fusion (30 Hz)", times.fusion, times.fusions),
