@@ -138,6 +138,7 @@ def test_hallucinator_card_records_command_hashes_settings_and_losses(trained):
 
 def test_planner_card_records_the_training_set_and_the_hallucinator_card(trained, tmp_path):
     data = trained["root"] / "synth"
+    tmp_path = tmp_path / "a" / "new" / "folder"  # made by the training, as --out says
     out = train_planner(
         data, tmp_path / "p.pt", PlannerTrainingConfig(epochs=2), progress=False, command="lflh x"
     )

@@ -300,6 +300,7 @@ def _train_depth_planner(
     data = load_depth_training_set(data_dir)
     planner_config = data.planner
     out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
     checkpoint_path = out_path.with_name(out_path.name + ".ckpt")
     log_path = out_path.with_suffix(".csv")
 

@@ -153,6 +153,7 @@ def train_planner(
     data = load_training_set(data_dir)
     planner_config = planner_config or PlannerConfig(range_max=float(data["range_max"]))
     out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
     checkpoint_path = out_path.with_name(out_path.name + ".ckpt")
     log_path = out_path.with_suffix(".csv")
 
