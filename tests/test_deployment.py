@@ -177,6 +177,28 @@ def test_creeping_into_an_obstacle_is_not_safe():
     assert command_is_safe(np.array([0.1, 0.0]), np.zeros(2), points, SafetyConfig(min_travel=0.0))
 
 
+def test_a_command_latency_checks_from_where_the_commands_in_flight_take_the_robot():
+    # At 1 m/s straight on, a stop command brakes to rest within d0 (the rollout's own
+    # figure). With a wall 5 cm past that the stop is safe if it acts at once; with 0.1 s
+    # of latency the robot first rolls 0.1 m on at 1 m/s, so the same stop is not.
+    velocity = np.array([1.0, 0.0])
+    stop = held_command_rollout(
+        np.array([0.0, 0.0, 0.0, *velocity]), np.zeros((1, 2)), np.array([1.0]), 50
+    )
+    d0 = stop[0, -1, 0]
+    assert 0.0 < d0 < 0.1
+    bumper = JACKAL.footprint[0] / 2.0
+    wall_B = np.stack([np.full(41, bumper + d0 + 0.05), np.linspace(-0.4, 0.4, 41)], axis=1)
+    assert command_is_safe(np.zeros(2), velocity, wall_B)
+    late = SafetyConfig(command_latency=0.1)
+    assert not command_is_safe(np.zeros(2), velocity, wall_B, late)
+    # ... and a wall 5 cm past d0 + 0.1 m is safe again: the latency adds exactly v * 0.1
+    assert command_is_safe(np.zeros(2), velocity, wall_B + [0.1, 0.0], late)
+    assert not command_is_safe(np.zeros(2), velocity, wall_B + [0.04, 0.0], late)
+    with pytest.raises(ValueError, match="command_latency"):
+        SafetyConfig(command_latency=-0.1)
+
+
 def test_checked_poses_follow_travel_and_rotation():
     config = SafetyConfig()
     command = np.array([[0.1, 2.0]])

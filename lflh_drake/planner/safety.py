@@ -144,6 +144,11 @@ class SafetyConfig:
     # cell off the surface, and a robot braked to rest a few cm from a cylinder could
     # otherwise never move again (tuning worlds 4 and 85 with the shipped jackal-2.0).
     escape_with_collision_footprint: bool = True
+    # s from the scan to the command reaching the wheels. The check rolls the robot on at
+    # its current velocity for this long (the commands already sent act until this one
+    # arrives) and tests each command from there. 0: commands act at once (``ideal``);
+    # a ROS Jackal and ``--realism jackal`` show about 0.1 s.
+    command_latency: float = 0.0
 
     def __post_init__(self) -> None:
         positive = ("horizon", "step", "max_pose_travel", "max_pose_rotation")
@@ -158,6 +163,7 @@ class SafetyConfig:
             "standstill_turn_rate",
             "turn_in_place_until",
             "local_goal_distance",
+            "command_latency",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:
@@ -361,12 +367,18 @@ def commands_are_safe(
 ) -> np.ndarray:
     """(K,) whether each held command, rolled forward from the current (v, omega) over
     its :func:`check_horizons`, keeps the padded footprint (default the robot's planning
-    footprint) clear of every scan point at :func:`checked_pose_count` poses."""
+    footprint) clear of every scan point at :func:`checked_pose_count` poses. With a
+    ``command_latency`` the rollouts start where the current velocity, held that long,
+    takes the robot."""
     footprint = robot.footprint if footprint is None else footprint
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
     horizons = check_horizons(commands, config)
     num_poses = checked_pose_count(commands, velocity, horizons, config)
     start = np.array([0.0, 0.0, 0.0, velocity[0], velocity[1]])
+    if config.command_latency > 0.0:
+        start = held_command_rollout(
+            start, start[None, 3:], np.array([config.command_latency]), 1, robot
+        )[0, -1]
     states = held_command_rollout(start, commands, horizons, num_poses, robot)
     poses = states[..., :3].reshape(-1, 3)
     # Only points the footprint can reach matter; the rest cost time at every pose.
