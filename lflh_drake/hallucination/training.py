@@ -521,8 +521,9 @@ def evaluate_hallucinator(
     percentiles over plans):
 
     - ``decoder_sink_p50_m``, ``decoder_sink_p90_m``: the decoder's safety distance minus
-      the nearest distance from the re-plan (its 2.48 s of samples) to the set, over solved
-      plans: how deep the re-plans sink into their clearance (< 0: they stay outside);
+      the nearest distance from the re-plan to the set, over solved plans and the samples
+      more than two knot spans (0.5 s) from its pinned ends: how deep the re-plans sink
+      into their clearance where the decoder could keep it (< 0: they stay outside);
     - ``obstacle_distance_p10_m``, ``obstacle_distance_p50_m``: the nearest distance from
       the recorded plan's centre line to the set;
     - 2D only: ``footprint_gap_p10_m``, ``footprint_gap_p50_m``, the same from the robot's
@@ -548,6 +549,13 @@ def evaluate_hallucinator(
     sums = {"recon": 0.0, "base": 0.0, "recon_cross": 0.0, "base_cross": 0.0}
     valid_sets = points = solved = failed = 0
     kept = {key: 0 for key in ("authors", "tight")}
+    # The re-plan's samples the decoder can move: two knot spans from its pinned start
+    # (position, velocity, acceleration) and end (position). An obstacle beside the first
+    # 0.5 s cannot push the plan, so it would count as sinking whatever the decoder.
+    decoder = hallucinator.decoder_config
+    span = 2.0 * decoder.knot_span
+    times = torch.as_tensor(decoder.sample_times)
+    movable = (times >= span - 1e-9) & (times <= decoder.horizon - span + 1e-9)
     nearest: dict[str, list[np.ndarray]] = {"sink": [], "plan": [], "box": []}
     starts = range(0, len(data), batch_size)
     if progress:
@@ -582,7 +590,8 @@ def evaluate_hallucinator(
             if config.footprint is None:
                 clearance = ellipse_distances(recorded_points, centers, semi_axes)
                 valid_sets += int((clearance.amin(dim=(1, 2)) >= config.clearance).sum())
-            decoded = exact_ellipse_distances(positions, centers, semi_axes).amin(dim=(1, 2))
+            decoded = exact_ellipse_distances(positions[:, movable], centers, semi_axes)
+            decoded = decoded.amin(dim=(1, 2))
             nearest["sink"].append((hallucinator.decoder_config.clearance - decoded)[both].numpy())
             exact = exact_ellipse_distances(recorded_points, centers, semi_axes)
             nearest["plan"].append(exact.amin(dim=(1, 2)).numpy())
