@@ -136,18 +136,34 @@ SETUPS = {
 # Named (model, decoder) changes to a robot's setup, ``lflh hallucinate train --preset``.
 # "authors": the setup as it is. "tight" (Jackal): obstacles that explain the plans from
 # close by (issue 12): a decoder 10 x stiffer than Ego-Planner's (lambda_c 5.0) at a
-# 0.6 m safety distance, so its re-plans sink little into it, and the regulariser and
-# validity check on the robot's box, so that c = 5 cm (the ``tight`` synthesis filter's)
-# means the robot fits with 5 cm to spare. Measured on held-out plans: README.
+# 0.6 m safety distance, and the regulariser and validity check on the robot's box, so
+# that c = 5 cm (the ``tight`` synthesis filter's) means the robot fits with 5 cm to
+# spare; the regulariser acts from c + 0.15 m as the authors' preset does. Measured on
+# the 356 plans of `lflh collect --max-speed 2.0 --minutes 3 --seed 7` after an equal
+# budget (20 epochs on the 596 plans of a 5-minute seed-0 run; 8 epochs on its first 240
+# for the exact pair), `benchmarks/bench_hallucination.py` (valid: the model's own check;
+# sink: safety distance minus the re-plan's nearest distance 0.5 s from its pinned ends;
+# dist: nearest obstacle to the plan's centre line; gap: to the robot's box; m):
+#
+#   decoder (safety, lambda_c), model     ratio  x-ratio  valid  box5cm  sink50  dist50  gap50
+#   shipped jackal-2.0 (1.2, 0.5), centre  0.31   0.22    0.94   0.99    0.31    0.69   0.39
+#   1.2, 0.5, centre c 0.5 (authors)       0.39   0.35    0.95   0.99    0.18    0.76   0.46
+#   0.6, 5.0, box c 0.05, margin 0.05      0.45   0.35    0.72   0.72    0.01    0.41   0.12
+#   0.5, 5.0, box c 0.05, margin 0.05      0.54   0.42    0.83   0.83   -0.01    0.41   0.14
+#   0.6, 5.0, box c 0.05, margin 0.15      0.49   0.42    0.91   0.91    0.01    0.47   0.19
+#   240 plans, 8 epochs, margin 0.05: anchor  0.68  0.56  0.84   0.84   -0.04    0.52   0.26
+#   240 plans, 8 epochs, margin 0.05: exact   0.76  0.66  0.76   0.76   -0.01    0.46   0.19
+#
+# The stiffness, not the distance model, keeps the re-plans out of their clearance: among
+# the same learned obstacles (the margin-0.05 model) lambda_c 0.5 / 5 gave a median sink
+# of 0.053 / 0.010 m, the exact distance the same as the anchor's (the obstacles are
+# nearly discs, for which the anchor's half-plane is the tangent one), and training
+# through the exact distance was worse at an equal budget and ~2 x slower.
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "authors": {},
     "tight": {
         jackal_plans.ROBOT: {
-            "model": {
-                "footprint": JACKAL.footprint,
-                "clearance": 0.05,
-                "collision_margin": 0.05,
-            },
+            "model": {"footprint": JACKAL.footprint, "clearance": 0.05},
             "decoder": {"clearance": 0.6, "collision_weight": 5.0},
         }
     },
