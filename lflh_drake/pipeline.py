@@ -27,6 +27,7 @@ from lflh_drake.evaluation import (
     add_realism_arguments,
     realism_overrides_from_args,
 )
+from lflh_drake.hallucination.commands import PRESET_NAMES as HALLUCINATION_PRESETS
 from lflh_drake.realism import PLANTS
 from lflh_drake.robots import FOOTPRINTS
 from lflh_drake.synthesis import add_synthesis_arguments
@@ -64,9 +65,11 @@ def run_pipeline(args: argparse.Namespace) -> int:
         if getattr(args, key) is None:
             setattr(args, key, default)
     from lflh_drake.datasets import save_plans
+    from lflh_drake.datasets.jackal import ROBOT as JACKAL_ROBOT
     from lflh_drake.diagrams.hallucination_synthesis import synthesize_training_set
     from lflh_drake.diagrams.open_space_collection import CollectionSettings, run_collection
     from lflh_drake.evaluation import evaluate
+    from lflh_drake.hallucination.setups import preset_configs, setup_for_robot
     from lflh_drake.hallucination.training import TrainingConfig, train_hallucinator
     from lflh_drake.planner.training import PlannerTrainingConfig, train_planner
     from lflh_drake.synthesis import synthesis_config_from_args
@@ -88,10 +91,15 @@ def run_pipeline(args: argparse.Namespace) -> int:
         plant=args.collect_plant,
     )
     save_plans(plans_path, run_collection(settings, progress=progress))
-    _stage(2, "learn hallucination g_psi", started)
+    _stage(2, f"learn hallucination g_psi ({args.hallucination_preset} preset)", started)
+    model_config, decoder_config = preset_configs(
+        setup_for_robot(JACKAL_ROBOT), args.hallucination_preset
+    )
     hallucinator = train_hallucinator(
         plans_path,
         out / "hallucination",
+        model_config,
+        decoder_config,
         training=TrainingConfig(epochs=args.hallucination_epochs, seed=args.seed),
         progress=progress,
         command=args.command,
@@ -242,6 +250,13 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     pipeline.add_argument("--indices", default="0:300:10", help="worlds to evaluate")
     pipeline.add_argument(
         "--worlds", default="barn", help="'barn', 'tuning' or a world set .npz to evaluate on"
+    )
+    pipeline.add_argument(
+        "--hallucination-preset",
+        default="authors",
+        choices=HALLUCINATION_PRESETS,
+        help="g_psi's decoder and collision regulariser (lflh hallucinate train --preset; "
+        "tight pairs with --synthesis tight)",
     )
     pipeline.add_argument(
         "--collect-plant",

@@ -13,11 +13,14 @@ def test_pipeline_writes_every_stage(tmp_path, capsys):
     args = ["pipeline", "--max-speed", "1.0", "--out", str(out), "--minutes", "0.3"]
     args += ["--hallucination-epochs", "1", "--planner-epochs", "1", "--indices", "60"]
     args += ["--collect-plant", "multibody", "--action-lead", "0.2"]
+    args += ["--hallucination-preset", "tight", "--synthesis", "tight"]
     assert main([*args, "--workers", "1", "--quiet"]) == 0
     plans = np.load(out / "plans" / "plans.npz")
     assert plans["plans"].shape[1:] == (125, 5)
     assert json.loads(str(plans["settings"]))["plant"] == "multibody"
-    assert (out / "hallucination" / "hallucinator.pt").is_file()
+    card = json.loads((out / "hallucination" / "hallucinator.json").read_text())
+    assert card["settings"]["model"]["footprint"] is not None  # the tight preset's box
+    assert card["settings"]["decoder"]["clearance"] == 0.6
     training_set = np.load(out / "training_set" / "training_set.npz")
     assert training_set["scans"].shape[1] == 720 and len(training_set["actions"]) > 0
     assert json.loads(str(training_set["settings"]))["action_index"] == 10
@@ -68,6 +71,7 @@ def test_quadrotor_pipeline_refuses_another_speed(capsys):
         (["--robot", "quadrotor"], ["--deployment", "authors"]),
         (["--robot", "quadrotor"], ["--worlds", "tuning"]),
         (["--robot", "quadrotor"], ["--collect-plant", "multibody"]),
+        (["--robot", "quadrotor"], ["--hallucination-preset", "tight"]),
         (["--max-speed", "2.0"], ["--trials", "3"]),
         (["--max-speed", "2.0"], ["--policy", "random"]),
     ],
