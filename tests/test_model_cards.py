@@ -96,6 +96,19 @@ def test_every_shipped_model_loads_and_its_card_names_a_command(kind, shipped_he
             assert (kind, name) in LEGACY_CARDS, f"{kind}-{name}: hand-typed and not listed"
 
 
+def test_jackal_2_1_differs_from_jackal_2_0_only_by_its_action_lead(shipped_here):
+    # The README's recipe: jackal-2.0's hallucinator and synthesis, labels 0.2 s along
+    # the plan instead of 0.1 s, plans collected on the kinematic plant with seed 0.
+    old, new = (model_provenance(name, "planner") for name in ("jackal-2.0", "jackal-2.1"))
+    old_set, new_set = old["upstream"]["training_set"], new["upstream"]["training_set"]
+    assert (old_set["action_index"], new_set["action_index"]) == (5, 10)
+    shipped_hallucinator = _sha256(resolve_model("jackal-2.0", "hallucinator"))
+    assert new_set["hallucinator_sha256"] == shipped_hallucinator
+    for key in sorted(set(old_set) - {"action_index", "hallucinator", "plans", "plans_sha256"}):
+        assert new_set.get(key) == old_set[key], key
+    assert new["settings"] == old["settings"]
+
+
 def test_legacy_cards_are_exactly_the_listed_hand_typed_ones(shipped_here):
     # An entry whose model was re-shipped with a real card must leave the list.
     for kind, name in LEGACY_CARDS:
