@@ -91,6 +91,7 @@ class JackalDiffDriveController(LeafSystem):
         - wheel_desired_state
         - state
         - pose
+        - wheel_rates
 
     Input ``command``: (v [m/s], omega [rad/s]). Input ``plant_state``: the Jackal model
     instance's positions and velocities (floating chassis, then the four wheel joints).
@@ -103,7 +104,9 @@ class JackalDiffDriveController(LeafSystem):
     q_d is unused), v_d from :func:`~lflh_drake.jackal_multibody.wheel_speeds`.
     Output ``state``: (x [m], y [m], yaw [rad], v [m/s], omega [rad/s]) of the chassis
     frame C in W (:func:`~lflh_drake.jackal_multibody.planar_state`); ``pose``: its
-    first three entries, X_WC.
+    first three entries, X_WC. Output ``wheel_rates``: the wheel joints' rates relative
+    to the chassis in :data:`WHEELS` order (rad/s), what the encoders count; entries
+    ``wheel_velocity_indices`` of the instance's velocities.
     """
 
     def __init__(
@@ -112,8 +115,10 @@ class JackalDiffDriveController(LeafSystem):
         num_velocities: int,
         robot: JackalConfig = JACKAL,
         multibody: JackalMultibodyConfig = JACKAL_MULTIBODY,
+        wheel_velocity_indices: tuple[int, ...] = (6, 7, 8, 9),
     ) -> None:
         super().__init__()
+        self._wheel_rate_indices = num_positions + np.asarray(wheel_velocity_indices, dtype=int)
         self._robot = robot
         self._multibody = multibody
         self._num_positions = num_positions
@@ -137,6 +142,12 @@ class JackalDiffDriveController(LeafSystem):
         )
         self.DeclareVectorOutputPort(
             "pose", 3, self._calc_pose, prerequisites_of_calc={self._plant_state_port.ticket()}
+        )
+        self.DeclareVectorOutputPort(
+            "wheel_rates",
+            len(WHEELS),
+            self._calc_wheel_rates,
+            prerequisites_of_calc={self._plant_state_port.ticket()},
         )
 
     def _update_ramp(self, context: Context, discrete_state: DiscreteValues) -> None:
@@ -165,6 +176,9 @@ class JackalDiffDriveController(LeafSystem):
     def _calc_pose(self, context: Context, output: BasicVector) -> None:
         # from the state output's cache: one reduction per plant step for both ports
         output.SetFromVector(self._state_output.Eval(context)[:3])
+
+    def _calc_wheel_rates(self, context: Context, output: BasicVector) -> None:
+        output.SetFromVector(self._plant_state_port.Eval(context)[self._wheel_rate_indices])
 
     def set_ramp(self, context: Context, velocity: ArrayLike) -> None:
         """Set the ramped (v, omega) in this system's context (e.g. a start in motion)."""
@@ -267,12 +281,15 @@ class JackalMultibody(Diagram):
         output_ports:
         - state
         - pose
+        - wheel_rates
         - query
 
     Input ``command``: (v_cmd [m/s], omega_cmd [rad/s]), through the diff-drive controller
     (:class:`JackalDiffDriveController`). Outputs ``state``: (x [m], y [m], yaw [rad],
     v [m/s], omega [rad/s]) of the chassis frame C in W, as JackalPlant's; ``pose``:
-    X_WC as (x, y, yaw); ``query``: the SceneGraph's QueryObject.
+    X_WC as (x, y, yaw); ``wheel_rates``: the four wheel joints' rates (rad/s,
+    :data:`WHEELS` order), what the encoders count; ``query``: the SceneGraph's
+    QueryObject.
 
     State: the MultibodyPlant's discrete state (chassis pose and twist, wheel angles and
     rates, step ``multibody.time_step``) and the controller's ramped (v, omega).
@@ -319,10 +336,21 @@ class JackalMultibody(Diagram):
             CollisionFilterDeclaration().ExcludeBetween(GeometrySet(box), GeometrySet(ground))
         )
         instance = chassis.model_instance()
+        instance_velocities = plant.GetVelocitiesFromArray(
+            instance, np.arange(plant.num_velocities(), dtype=float)
+        )
+        wheel_velocity_indices = tuple(
+            int(np.flatnonzero(instance_velocities == joint.velocity_start())[0])
+            for joint in (plant.GetJointByName(f"wheel_{name}_joint") for name, _, _ in WHEELS)
+        )
         controller = builder.AddNamedSystem(
             "diff_drive_controller",
             JackalDiffDriveController(
-                plant.num_positions(instance), plant.num_velocities(instance), robot, multibody
+                plant.num_positions(instance),
+                plant.num_velocities(instance),
+                robot,
+                multibody,
+                wheel_velocity_indices,
             ),
         )
         builder.Connect(
@@ -335,6 +363,7 @@ class JackalMultibody(Diagram):
         builder.ExportInput(controller.GetInputPort("command"), "command")
         builder.ExportOutput(controller.GetOutputPort("state"), "state")
         builder.ExportOutput(controller.GetOutputPort("pose"), "pose")
+        builder.ExportOutput(controller.GetOutputPort("wheel_rates"), "wheel_rates")
         builder.ExportOutput(scene_graph.get_query_output_port(), "query")
         builder.BuildInto(self)
         self._plant = plant
