@@ -26,8 +26,9 @@ the captured pose), and an
       \\------------------------------------------ ActuationDelay <---- command -------/
 
 The planners' state is the robot's own odometry
-(:class:`~lflh_drake.systems.online_odometry.OnlineOdometry`, fed by the true state and
-its noise source), so the costmap is built at the drifting estimate; the LiDAR and the
+(:class:`~lflh_drake.systems.online_odometry.OnlineOdometry`: the plant's wheel rates and
+its true yaw rate, read as encoders and a gyro with noise and fused by an EKF), so the
+costmap is built at the drifting estimate; the LiDAR and the
 monitors use the truth. Every input of the plant changes only at discrete events and the
 plant steps in discrete time, so a run does not depend on the integrator's maximum step.
 
@@ -102,6 +103,7 @@ from lflh_drake.systems.jackal_plant import JackalPlant
 from lflh_drake.systems.lidar import Lidar2D
 from lflh_drake.systems.online_odometry import OnlineOdometry
 from lflh_drake.systems.sensor_sampler import SensorSampler
+from lflh_drake.wheel_odometry import MEASUREMENT_SIZE
 from lflh_drake.worlds.barn import StartGoal, World, WorldSet
 
 PROTOCOLS = ("challenge", "paper")
@@ -285,7 +287,7 @@ def build_closed_loop(
             collision_footprint or robot.collision_footprint,
         )
     else:
-        plant = builder.AddNamedSystem("jackal", JackalPlant(robot))
+        plant = builder.AddNamedSystem("jackal", JackalPlant(robot, realism.multibody))
     lidar = builder.AddNamedSystem("lidar", Lidar2D(lidar_config, world_obstacles(world)))
     if global_planner is None:
         global_planner = make_global_planner(goal_xy, robot)
@@ -304,12 +306,16 @@ def build_closed_loop(
     state = plant.GetOutputPort("state")
     odometry = None
     if realism.odometry:
-        odometry = builder.AddNamedSystem("odometry", OnlineOdometry(robot.odometry))
+        odometry = builder.AddNamedSystem(
+            "odometry", OnlineOdometry(robot.odometry, realism.multibody)
+        )
         odometry_noise = builder.AddNamedSystem(
-            "odometry_noise", RandomSource(RandomDistribution.kGaussian, 5, odometry.period)
+            "odometry_noise",
+            RandomSource(RandomDistribution.kGaussian, MEASUREMENT_SIZE, odometry.period),
         )
         builder.Connect(odometry_noise.get_output_port(0), odometry.GetInputPort("noise"))
         builder.Connect(state, odometry.GetInputPort("state"))
+        builder.Connect(plant.GetOutputPort("wheel_rates"), odometry.GetInputPort("wheel_rates"))
         state = odometry.GetOutputPort("state")
     sampler = None
     if latency is None:

@@ -180,19 +180,35 @@ DEPTH_CAMERA_PRESETS: dict[str, float] = {
 
 @dataclass(frozen=True)
 class OdometryNoiseConfig:
-    """Noise of the odometry sources that the GTSAM smoother fuses.
+    """Noise of the odometry sources: the collection's GTSAM smoother and the online EKF.
 
     The pose feed models visual odometry / motion capture; the wheel encoders report body
     velocities with white noise and a constant per-run scale error (wheel slip, tyre
-    radius), which makes their integral drift.
+    radius), which makes their integral drift. Online (``--realism jackal``,
+    :mod:`lflh_drake.wheel_odometry`) the encoders' (v, omega) come from the wheel rates,
+    a gyro adds its own yaw rate, and an EKF fuses the three; the last four fields are
+    used there only.
     """
 
     rate_hz: float = 50.0
     pose_position_std: float = 0.03  # m
     pose_yaw_std: float = float(np.deg2rad(1.0))  # rad
-    encoder_v_std: float = 0.02  # m/s
-    encoder_omega_std: float = 0.03  # rad/s
-    encoder_scale_std: float = 0.02  # fraction, drawn once per run for v and omega
+    encoder_v_std: float = 0.02  # m/s, white noise of the encoders' speed
+    encoder_omega_std: float = 0.03  # rad/s, white noise of the encoders' yaw rate
+    # Fraction, drawn once per run: the encoders' (both v and omega, one tyre radius
+    # error) and, online, the gyro's own.
+    encoder_scale_std: float = 0.02
+    gyro_omega_std: float = 0.03  # rad/s, white noise of the gyro's yaw rate
+    # Fraction of |omega_enc|: the EKF's extra std of the wheel yaw rate, which a
+    # skid-steer's sideways slip makes wrong (not simulated as noise: the multibody plant
+    # skids by itself); the RMS relative error measured on the multibody Jackal in turns
+    # (benchmarks/bench_online_odometry.py: 0.20, mean -0.13).
+    wheel_skid_std: float = 0.2
+    # The EKF's constant-velocity model: white acceleration of these spectral densities'
+    # square roots, so that over one period dt the speed random-walks by
+    # ekf_acceleration_density * sqrt(dt) (m/s^2/sqrt(Hz) and rad/s^2/sqrt(Hz)).
+    ekf_acceleration_density: float = 1.0
+    ekf_yaw_acceleration_density: float = 3.0
 
 
 FOOTPRINTS: dict[str, tuple[float, float]] = {

@@ -5,8 +5,19 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
-from lflh_drake.odometry import apply_odometry_noise, integrate_encoders
-from lflh_drake.robots import JACKAL, OdometryNoiseConfig
+from lflh_drake.robots import JACKAL, JACKAL_MULTIBODY, JackalMultibodyConfig, OdometryNoiseConfig
+from lflh_drake.systems.jackal_multibody import WHEELS
+from lflh_drake.wheel_odometry import (
+    MEASUREMENT_SIZE,
+    STATE_SIZE,
+    check_fusion_config,
+    dead_reckon_step,
+    encoder_twist,
+    measure_odometry,
+)
+
+# The readings the estimate uses: v_enc and the gyro's yaw rate (see the class docstring).
+_USED_READINGS = [0, 2]
 
 
 class OnlineOdometry(LeafSystem):
@@ -17,37 +28,60 @@ class OnlineOdometry(LeafSystem):
         name: OnlineOdometry
         input_ports:
         - state
+        - wheel_rates
         - noise
         output_ports:
         - state
 
-    Input ``state``: the true (x [m], y [m], yaw [rad], v [m/s], omega [rad/s]). Input
-    ``noise``: five unit Gaussian samples (a ``RandomSource`` at ``noise.rate_hz``); the
-    last two perturb the measured speeds.
+    Input ``state``: the true (x [m], y [m], yaw [rad], v [m/s], omega [rad/s]); the gyro
+    reads its omega. Input ``wheel_rates``: the four wheel joints' rates (rad/s,
+    :data:`~lflh_drake.systems.jackal_multibody.WHEELS` order), the plant's output of
+    that name (``JackalMultibody``: the simulated wheels, slip included; ``JackalPlant``:
+    the no-skid rates of its (v, omega)). Input ``noise``: three unit Gaussian samples (a
+    ``RandomSource`` at ``noise.rate_hz``), one per reading.
 
-    Measurements (:func:`lflh_drake.odometry.apply_odometry_noise`): the speed v from the
-    wheel encoders and the yaw rate omega from the gyro (as the Jackal's
-    ``robot_localization`` EKF takes them), each ``true * (1 + s) + n`` with white noise n
-    and a per-run scale error s. With velocity measurements only, an EKF's mean is their
-    dead reckoning, which is what this system computes
-    (:func:`lflh_drake.odometry.integrate_encoders`, one arc per sample), so the estimate
-    drifts without bound, as on the robot.
+    Every ``1 / noise.rate_hz`` s the robot reads (:func:`~lflh_drake.wheel_odometry.
+    measure_odometry`) the encoders' ``v_enc = r (w_L + w_R) / 2`` and
+    ``omega_enc = r (w_R - w_L) / s`` (side means, the diff-drive controller's separation
+    s = track x multiplier of ``wheels``) and the gyro's yaw rate, each
+    ``true * (1 + scale error) + white noise``, and dead-reckons v_enc with the gyro's yaw
+    rate (:func:`~lflh_drake.wheel_odometry.dead_reckon_step`, one arc per sample), so the
+    estimate drifts without bound, as on the robot.
 
-    Discrete state and output ``state``: the estimate (x, y, yaw, v, omega) in the odometry
-    frame, which coincides with W at initialization; updated every ``1 / noise.rate_hz`` s.
+    Why not fuse omega_enc too: on the multibody Jackal the wheel yaw rate is biased by
+    the skid (13 % low on average in turns, 20 % RMS), so every weight an EKF gives it
+    moves the yaw away from the gyro's. ``python benchmarks/bench_online_odometry.py``
+    (60 s random drives, 4 seeds; mean final position / yaw error): this dead reckoning
+    1.97 m / 0.263 rad, the EKF over (v_enc, omega_enc, omega_gyro) with the measured skid
+    std 2.36 m / 0.317 rad (closer to this as its skid std grows, never better: 2.01 m /
+    0.268 rad at 5 x), wheel-only odometry 10.3 m / 1.69 rad; this is also the cheapest
+    (69 against 84 us per update). See the benchmark's docstring for the full table.
+
+    Discrete state and output ``state``: the estimate (x, y, yaw, v_enc, omega_gyro) in
+    the odometry frame, which coincides with W at initialization, yaw continuous
+    (unwrapped); updated every ``1 / noise.rate_hz`` s.
 
     Parameter ``unit_scale_noise``: two standard-normal samples setting the scale errors
-    (s_v, s_w) = unit_scale_noise * encoder_scale_std (:meth:`set_unit_scale_noise`).
+    of the encoders and of the gyro, ``unit_scale_noise * noise.encoder_scale_std``
+    (:meth:`set_unit_scale_noise`).
     """
 
-    def __init__(self, noise: OdometryNoiseConfig = JACKAL.odometry) -> None:
+    def __init__(
+        self,
+        noise: OdometryNoiseConfig = JACKAL.odometry,
+        wheels: JackalMultibodyConfig = JACKAL_MULTIBODY,
+    ) -> None:
         super().__init__()
+        check_fusion_config(noise)
         self._noise = noise
+        self._wheels = wheels
         self._period = 1.0 / noise.rate_hz
-        self._state_port = self.DeclareVectorInputPort("state", 5)
-        self._noise_port = self.DeclareVectorInputPort("noise", 5)
+        self._left = np.array([side > 0.0 for _, _, side in WHEELS])
+        self._state_port = self.DeclareVectorInputPort("state", STATE_SIZE)
+        self._wheel_port = self.DeclareVectorInputPort("wheel_rates", len(WHEELS))
+        self._noise_port = self.DeclareVectorInputPort("noise", MEASUREMENT_SIZE)
         self._scale_index = self.DeclareNumericParameter(BasicVector(np.zeros(2)))
-        self._index = self.DeclareDiscreteState(5)
+        self._index = self.DeclareDiscreteState(STATE_SIZE)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._integrate)
         self.DeclareStateOutputPort("state", self._index)
@@ -64,13 +98,21 @@ class OnlineOdometry(LeafSystem):
         context.get_mutable_numeric_parameter(self._scale_index).SetFromVector(values)
 
     def _measured_velocity(self, context: Context) -> np.ndarray:
-        _, velocity = apply_odometry_noise(
-            self._state_port.Eval(context)[None, :],
-            self._noise_port.Eval(context)[None, :],
+        rates = self._wheel_port.Eval(context)
+        twist = encoder_twist(
+            rates[self._left],
+            rates[~self._left],
+            self._wheels.wheel_radius,
+            self._wheels.wheel_separation,
+        )
+        readings = measure_odometry(
+            twist,
+            self._state_port.Eval(context)[4],
+            self._noise_port.Eval(context),
             context.get_numeric_parameter(self._scale_index).value(),
             self._noise,
         )
-        return velocity[0]
+        return readings[_USED_READINGS]
 
     def _initialize(self, context: Context, discrete_state: DiscreteValues) -> None:
         pose = self._state_port.Eval(context)[:3]
@@ -79,14 +121,11 @@ class OnlineOdometry(LeafSystem):
         )
 
     def _integrate(self, context: Context, discrete_state: DiscreteValues) -> None:
+        if context.get_time() == 0.0:  # the initialization already measured this instant
+            return
         estimate = context.get_discrete_state(self._index).value()
         velocity = self._measured_velocity(context)
-        if context.get_time() == 0.0:  # the initialization already measured this instant
-            pose = estimate[:3]
-        else:
-            pose = integrate_encoders(
-                np.vstack([estimate[3:], velocity]), self._period, estimate[:3]
-            )[-1]
+        pose = dead_reckon_step(estimate[:3], estimate[3:], velocity, self._period)
         discrete_state.get_mutable_vector(self._index).SetFromVector(
             np.concatenate([pose, velocity])
         )
