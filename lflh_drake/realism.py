@@ -5,7 +5,8 @@
 - ``jackal``: the multibody plant (``JackalMultibody``: skid steering, motor limits,
   discrete steps), the LiDAR at its own rate with the planners acting on the latest
   complete scan, a sensor-to-wheel delay with jitter, the planners and the costmap on the
-  robot's own odometry (``OnlineOdometry``: encoder speed and gyro yaw rate, drifting), and
+  robot's own odometry (``OnlineOdometry``: the speed from the plant's wheel encoders and
+  the gyro's yaw rate, dead-reckoned, drifting; :mod:`lflh_drake.wheel_odometry`), and
   per-trial randomness: besides the LiDAR and odometry noise and the delay jitter, each
   trial draws its encoder and gyro scale errors and a ground friction within
   +-``friction_spread`` of the nominal, all from the trial's seed (:func:`trial_realism`).
