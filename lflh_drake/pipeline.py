@@ -184,7 +184,7 @@ def run_compare(args: argparse.Namespace) -> int:
             planner,
             args.worlds,
             args.indices,
-            trials=1,
+            trials=args.trials,
             protocol="challenge",
             workers=args.workers,
             out_dir=folder,
@@ -196,8 +196,9 @@ def run_compare(args: argparse.Namespace) -> int:
             **options,
         )
         rows.append((label, summary, folder))
+    trials = "one trial" if args.trials == 1 else f"{args.trials} trials"
     print(
-        f"\n{args.worlds} worlds {args.indices}, challenge protocol, one trial each, "
+        f"\n{args.worlds} worlds {args.indices}, challenge protocol, {trials} each, "
         f"realism {args.realism}"
     )
     # Wall time of this invocation: runs resumed from an earlier one cost nothing here.
@@ -281,6 +282,9 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     compare.add_argument("--weights", default="jackal-2.0")
     compare.add_argument("--indices", default="0:300:60")
     compare.add_argument("--worlds", default="barn", help="'barn', 'tuning' or a world set .npz")
+    compare.add_argument(
+        "--trials", type=int, default=1, help="runs per world (the paper's protocol: 3)"
+    )
     compare.add_argument(
         "--footprint", default="barn", choices=sorted(FOOTPRINTS), help="the monitor's box"
     )
