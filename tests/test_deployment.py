@@ -199,6 +199,35 @@ def test_a_command_latency_checks_from_where_the_commands_in_flight_take_the_rob
         SafetyConfig(command_latency=-0.1)
 
 
+def test_the_checks_braking_limit_sets_where_a_stop_ends():
+    # From 2 m/s a stop at a = 4.5 m/s^2 ramps down for 2 / 4.5 s, covering
+    # v^2 / (2 a) = 0.444 m, then the lag's tail adds at most a tau^2 / 2 + v_tail tau
+    # (0.0056 + 0.011 m). A wall 0.2 m ahead of the bumper stops the robot in time at
+    # the kinematic plant's 20 m/s^2 (0.1 m + tail), not at 4.5 m/s^2; one 0.48 m ahead
+    # does at both.
+    velocity = np.array([2.0, 0.0])
+    braking = SafetyConfig(check_linear_acceleration=4.5)
+    stop = held_command_rollout(
+        np.array([0.0, 0.0, 0.0, *velocity]),
+        np.zeros((1, 2)),
+        np.array([1.0]),
+        200,
+        braking.rollout_robot(JACKAL),
+    )
+    assert 4.0 / 9.0 < stop[0, -1, 0] < 4.0 / 9.0 + 0.02
+    bumper = JACKAL.footprint[0] / 2.0
+    wall_B = np.stack([np.full(41, bumper + 0.2), np.linspace(-0.4, 0.4, 41)], axis=1)
+    assert command_is_safe(np.zeros(2), velocity, wall_B)
+    assert not command_is_safe(np.zeros(2), velocity, wall_B, braking)
+    assert command_is_safe(np.zeros(2), velocity, wall_B + [0.28, 0.0], braking)
+    # only the linear limit changes; None keeps the robot's model as it is
+    assert braking.rollout_robot(JACKAL).max_angular_acceleration == JACKAL.max_angular_acceleration
+    assert SafetyConfig().rollout_robot(JACKAL) is JACKAL
+    for bad in (0.0, -1.0, math.inf):
+        with pytest.raises(ValueError, match="check_linear_acceleration"):
+            SafetyConfig(check_linear_acceleration=bad)
+
+
 def test_checked_poses_follow_travel_and_rotation():
     config = SafetyConfig()
     command = np.array([[0.1, 2.0]])

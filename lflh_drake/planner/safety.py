@@ -149,6 +149,12 @@ class SafetyConfig:
     # arrives) and tests each command from there. 0: commands act at once (``ideal``);
     # a ROS Jackal and ``--realism jackal`` show about 0.1 s.
     command_latency: float = 0.0
+    # m/s^2: the linear acceleration (and braking) limit of the check's rollouts. None:
+    # the robot's own (JackalConfig, 20 m/s^2, the kinematic plant's). The multibody Jackal
+    # of ``--realism jackal`` brakes from 2 m/s in 0.44 m, about 4.5 m/s^2
+    # (benchmarks/bench_jackal_fidelity.py); a check that assumes 20 m/s^2 finds a stop
+    # "safe" 0.3 m too late.
+    check_linear_acceleration: float | None = None
 
     def __post_init__(self) -> None:
         positive = ("horizon", "step", "max_pose_travel", "max_pose_rotation")
@@ -186,6 +192,20 @@ class SafetyConfig:
             raise ValueError("SafetyConfig needs turn_in_place_above >= turn_in_place_until")
         if self.goal_sight_half_width is not None and not self.goal_sight_half_width > 0.0:
             raise ValueError("SafetyConfig.goal_sight_half_width must be > 0 or null")
+        if self.check_linear_acceleration is not None and not (
+            math.isfinite(self.check_linear_acceleration) and self.check_linear_acceleration > 0.0
+        ):
+            raise ValueError(
+                "SafetyConfig.check_linear_acceleration must be a finite number > 0 (m/s^2) "
+                f"or null, got {self.check_linear_acceleration}"
+            )
+
+    def rollout_robot(self, robot: JackalConfig) -> JackalConfig:
+        """The robot model the check rolls commands out with: ``robot``, with
+        ``check_linear_acceleration`` as its linear acceleration limit if set."""
+        if self.check_linear_acceleration is None:
+            return robot
+        return dataclasses.replace(robot, max_linear_acceleration=self.check_linear_acceleration)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -369,17 +389,18 @@ def commands_are_safe(
     its :func:`check_horizons`, keeps the padded footprint (default the robot's planning
     footprint) clear of every scan point at :func:`checked_pose_count` poses. With a
     ``command_latency`` the rollouts start where the current velocity, held that long,
-    takes the robot."""
+    takes the robot. The rollouts use :meth:`SafetyConfig.rollout_robot`."""
     footprint = robot.footprint if footprint is None else footprint
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
     horizons = check_horizons(commands, config)
     num_poses = checked_pose_count(commands, velocity, horizons, config)
     start = np.array([0.0, 0.0, 0.0, velocity[0], velocity[1]])
+    model = config.rollout_robot(robot)
     if config.command_latency > 0.0:
         start = held_command_rollout(
-            start, start[None, 3:], np.array([config.command_latency]), 1, robot
+            start, start[None, 3:], np.array([config.command_latency]), 1, model
         )[0, -1]
-    states = held_command_rollout(start, commands, horizons, num_poses, robot)
+    states = held_command_rollout(start, commands, horizons, num_poses, model)
     poses = states[..., :3].reshape(-1, 3)
     # Only points the footprint can reach matter; the rest cost time at every pose.
     reach = np.max(np.hypot(poses[:, 0], poses[:, 1])) + np.hypot(*footprint) / 2.0
