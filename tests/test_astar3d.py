@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from lflh_drake.navigation import astar3d
 from lflh_drake.navigation.astar3d import SearchCache, astar_path, astar_search
 from lflh_drake.navigation.voxel_map import VoxelMap, VoxelMapConfig
 
@@ -25,6 +26,26 @@ def test_free_space_path_is_the_26_connected_shortest():
     assert np.abs(np.diff(path, axis=0)).max() == 1
     # |d| = (3, 1, 6): one sqrt(3) step, two sqrt(2) steps, three straight ones.
     assert step_lengths(path).sum() == pytest.approx(math.sqrt(3) + 2 * math.sqrt(2) + 3)
+
+
+def test_a_wall_with_one_gap_gives_the_path_by_hand():
+    # One layer of free voxels (z = 1), 5 x 3 in x and y; a wall at x = 3 but for y = 3.
+    grid = np.ones((7, 5, 3), dtype=bool)
+    grid[1:6, 1:4, 1] = False
+    grid[3, 1:3, 1] = True
+    path = astar_search(grid, (1, 1, 1), (5, 1, 1))
+    # Through the gap on diagonals (4 sqrt 2 = 5.66 voxels); every other way is longer.
+    expected = [(1, 1, 1), (2, 2, 1), (3, 3, 1), (4, 2, 1), (5, 1, 1)]
+    np.testing.assert_array_equal(path, expected)
+    assert path.dtype == np.int64
+
+
+def test_searches_leave_the_kernels_workspace_as_they_found_it():
+    grid = empty_grid()
+    grid[5, 1:10, 1:11] = True
+    for cap in (5, 20000):  # ended by the cap, and by reaching the goal
+        astar_search(grid, (2, 2, 2), (8, 2, 2), cap)
+        assert np.all(astar3d._workspace(grid.size)[0] == np.inf)
 
 
 def pillar_map(center=(2.0, 0.0), radius: float = 0.4) -> VoxelMap:
@@ -86,6 +107,9 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(ValueError, match="3D bool grid"):
         astar_search(grid.astype(int), (1, 1, 1), (4, 4, 4))
     assert astar_search(grid, (1, 1, 1), (0 + 1, 1, 1)) is not None  # start == goal
+    grid[5, 5, -1] = False  # a hole in the outer layer
+    with pytest.raises(ValueError, match="outer layer must be all True"):
+        astar_search(grid, (1, 1, 1), (4, 4, 4))
 
 
 # -- the fast search against the plain loop it replaced -----------------------------------

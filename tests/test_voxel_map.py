@@ -224,27 +224,6 @@ def test_bad_inputs_raise_clear_errors(config):
             VoxelMapConfig(**{name: value})
 
 
-def test_the_inflated_bytes_follow_every_change_of_the_map(config):
-    dut = VoxelMap(config, center=(0.0, 0.0))
-
-    def check() -> None:
-        grid = np.frombuffer(dut.inflated_bytes(), dtype=bool).reshape(dut.inflated.shape)
-        np.testing.assert_array_equal(grid, dut.inflated)
-
-    check()
-    dut.mark_occupied([[1.05, 0.05, 1.05]])  # voxel by voxel
-    check()
-    for _ in range(6):
-        dut.insert_depth(wall_depth(2.95), camera_pose(), CAMERA)  # the wall turns occupied
-    check()
-    for _ in range(2):
-        dut.insert_depth(wall_depth(3.45), camera_pose(), CAMERA)  # and is cleared again
-    check()
-    assert dut.recenter((1.5, 0.3))
-    check()
-    assert dut.inflated_bytes() is dut.inflated_bytes()  # kept while nothing changes
-
-
 @pytest.mark.parametrize("inflation", [0.0, 0.099, 0.25])
 def test_scrolling_moves_the_inflation_as_dilating_from_scratch_would(config, inflation):
     config = dataclasses.replace(config, inflation=inflation)
@@ -256,8 +235,6 @@ def test_scrolling_moves_the_inflation_as_dilating_from_scratch_would(config, in
     def check() -> None:
         expected = voxel_map._dilate(dut._occupied, config.inflation_voxels) | dut._border
         np.testing.assert_array_equal(dut.inflated, expected)
-        grid = np.frombuffer(dut.inflated_bytes(), dtype=bool).reshape(expected.shape)
-        np.testing.assert_array_equal(grid, expected)
 
     for center in [(1.2, 0.0), (1.2, -1.7), (-0.3, 0.4), (2.0, 3.0), (-9.0, 0.0)]:
         assert dut.recenter(center)

@@ -4,25 +4,22 @@ Step costs are the voxel-centre distances (1, sqrt 2, sqrt 3 voxels); the heuris
 exact 26-connected ("diagonal") distance times Ego-Planner's tie breaker 1.0001. Ego-Planner
 stops its search after 0.2 s; a cap on expanded nodes bounds the cost here without timing.
 
-Fast ways, measured on one core on the closed loop's searches: the expansion loop is
-generated per grid (strides), its 26 neighbours unrolled with their offsets and step
-lengths as constants (~13 % less time than a loop over them; a table of the heuristic
-saved no more). A :class:`SearchCache` remembers searches with the part of the grid
-they read, in lattice coordinates: the replans of one obstacle search between the same
-voxels while the map changes elsewhere (41 % of a closed loop's searches, 27 % of their
-time). Every search gives the plain loop's path (``tests/test_astar3d.py`` keeps that
-loop as the reference).
+The search is a numba kernel (:func:`_astar_kernel`, compiled once per machine into
+numba's cache): flat arrays in, the path and the reached nodes out. Its heap orders
+entries by (f, g, node), as the Python ``heapq`` loop it replaced did, and computes f with
+the same float operations in the same order: the same paths (``tests/test_astar3d.py``
+keeps that loop as the reference). A :class:`SearchCache` remembers searches with the part
+of the grid they read, in lattice coordinates: the replans of one obstacle search between
+the same voxels while the map changes elsewhere.
 """
 
 from __future__ import annotations
 
 import functools
-import heapq
-import itertools
 import math
 from collections import OrderedDict
-from collections.abc import Callable
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -32,13 +29,6 @@ _SQRT2, _SQRT3 = math.sqrt(2.0), math.sqrt(3.0)
 _TIE_BREAKER = 1.0001
 # The heuristic's weights with the tie breaker folded in.
 _W3, _W2 = _TIE_BREAKER * _SQRT3, _TIE_BREAKER * _SQRT2
-_OFFSETS = tuple(d for d in itertools.product((-1, 0, 1), repeat=3) if d != (0, 0, 0))
-
-
-def _diagonal_distance(dx: int, dy: int, dz: int) -> float:
-    """Shortest 26-connected distance (voxels) for offsets |dx|, |dy|, |dz|."""
-    low, mid, high = sorted((abs(dx), abs(dy), abs(dz)))
-    return _SQRT3 * low + _SQRT2 * (mid - low) + (high - mid)
 
 
 def astar_search(
@@ -71,116 +61,193 @@ def astar_search(
             raise ValueError(
                 f"{name} {tuple(point)} must lie inside the grid's outer layer {shape}"
             )
+    # The kernel does not check its indices: a free outer voxel would let it read and
+    # write outside the arrays.
+    for axis in range(3):
+        if not (blocked.take(0, axis).all() and blocked.take(-1, axis).all()):
+            raise ValueError(f"blocked's outer layer must be all True (not along axis {axis})")
     if max_expansions < 1:
         raise ValueError(f"max_expansions must be >= 1, got {max_expansions}")
-    return _search(blocked.tobytes(), shape, start, goal, max_expansions)[0]
+    return _search(blocked, start, goal, max_expansions)[0]
 
 
 def _search(
-    grid: bytes,
-    shape: tuple[int, int, int],
+    blocked: np.ndarray,
     start: tuple[int, int, int],
     goal: tuple[int, int, int],
     max_expansions: int,
-) -> tuple[np.ndarray | None, dict[int, int]]:
-    """:func:`astar_search` on the grid's bytes (C order), its arguments checked; also
-    the flat indices of the nodes it reached (keys of the returned dict): every voxel it
-    read lies within one voxel of them or is ``goal``."""
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """:func:`astar_search` with its arguments checked; also the flat indices (C order)
+    of the nodes it reached: every voxel it read lies within one voxel of them or is
+    ``goal``."""
+    shape = blocked.shape
+    # One read-only flat view, whatever the caller's array: one compiled specialisation.
+    flat = np.ascontiguousarray(blocked).reshape(-1).view(np.uint8)
+    flat.flags.writeable = False
     sy, sz = shape[1] * shape[2], shape[2]
-    start_flat = int(start[0]) * sy + int(start[1]) * sz + int(start[2])
-    goal_flat = int(goal[0]) * sy + int(goal[1]) * sz + int(goal[2])
-    if grid[start_flat] or grid[goal_flat]:
-        return None, {start_flat: -1}
-    gx, gy, gz = (int(c) for c in goal)
-    h0 = _TIE_BREAKER * _diagonal_distance(
-        int(start[0]) - gx, int(start[1]) - gy, int(start[2]) - gz
+    cost, parent = _workspace(flat.size)
+    path, reached = _astar_kernel(
+        flat,
+        sy,
+        sz,
+        int(start[0]) * sy + int(start[1]) * sz + int(start[2]),
+        int(goal[0]) * sy + int(goal[1]) * sz + int(goal[2]),
+        int(max_expansions),
+        cost,
+        parent,
     )
-    # Expanded nodes are marked blocked in a copy (one byte test per neighbour instead
-    # of a byte test and a set lookup; the copy costs ~40 us for Ego-Planner's window).
-    reached, parent = _expansion_loop(sy, sz)(
-        bytearray(grid), start_flat, goal_flat, gx, gy, gz, h0, max_expansions
-    )
-    if reached is None:
-        return None, parent
-    return _unwind(parent, reached, sy, sz), parent
+    return (path if path.shape[0] else None), reached
 
 
-@functools.lru_cache(maxsize=8)
-def _expansion_loop(sy: int, sz: int) -> Callable:
-    """The search loop for a grid of strides (sy, sz, 1), its 26 neighbours unrolled
-    with their flat offsets and step lengths as constants.
+@functools.lru_cache(maxsize=4)
+def _workspace(size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's cost (all inf between searches: it resets what it reached) and
+    parent arrays for grids of ``size`` voxels, allocated once (an Ego-Planner window has
+    1.2 M voxels: filling fresh ones took longer than most searches)."""
+    return np.full(size, np.inf), np.empty(size, dtype=np.int64)
 
-    ``loop(closed, start, goal, gx, gy, gz, h0, max_expansions)`` returns the goal (or
-    None when the heap empties or the cap is hit) and the parent of every node reached.
-    The heuristic is :func:`_diagonal_distance` times the tie breaker, as the same float
-    operations in the same order.
+
+@numba.njit(cache=True)
+def _astar_kernel(
+    blocked: np.ndarray,
+    sy: int,
+    sz: int,
+    start: int,
+    goal: int,
+    max_expansions: int,
+    cost: np.ndarray,
+    parent: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A* on the flat grid ``blocked`` (uint8, C order, strides (sy, sz, 1), outer layer
+    blocked) from flat index ``start`` to ``goal``.
+
+    ``cost`` (float64, all inf) and ``parent`` (int64) are workspaces of the grid's size;
+    ``cost`` is all inf again on return, an expanded node's cost is -1 meanwhile (its
+    "closed" mark: no new cost is below it). Returns the path's (L, 3) voxel indices (L =
+    0 when the goal is not reached within ``max_expansions``) and the flat indices of the
+    nodes reached.
     """
-    axes = ("x", "y", "z")
-    neighbours = []
-    for offset_3d in _OFFSETS:
-        dx, dy, dz = offset_3d
-        offset = dx * sy + dy * sz + dz
-        # |offset from the goal| along each axis: precomputed for the axes it keeps.
-        a, b, c = (
-            f"abs({axis} {'-' if d < 0 else '+'} 1)" if d else f"a{axis}"
-            for axis, d in zip(axes, offset_3d, strict=True)
-        )
-        neighbours.append(
-            f"""
-        n = node {"+" if offset >= 0 else "-"} {abs(offset)}
-        if not closed[n]:
-            t = g + {math.sqrt(dx * dx + dy * dy + dz * dz)!r}
-            if t < known(n, inf):
-                cost[n] = t
-                parent[n] = node
-                a, b, c = {a}, {b}, {c}
-                if a > b:
-                    a, b = b, a
-                if b > c:
-                    b, c = c, b
-                    if a > b:
-                        a, b = b, a
-                push(heap, (t + (W3 * a + W2 * (b - a) + TB * (c - b)), t, n))"""
-        )
-    source = f"""
-def loop(closed, start, goal, gx, gy, gz, h0, max_expansions):
-    cost = {{start: 0.0}}
-    parent = {{start: -1}}
-    heap = [(h0, 0.0, start)]
-    pop, push, known, inf = heappop, heappush, cost.get, math.inf
-    W3, W2, TB = {_W3!r}, {_W2!r}, {_TIE_BREAKER!r}
-    expansions = 0
-    while heap:
-        _, g, node = pop(heap)
-        if closed[node]:
-            continue
-        if node == goal:
-            return node, parent
-        closed[node] = 1
-        expansions += 1
-        if expansions > max_expansions:
-            return None, parent
-        x, rest = divmod(node, {sy})
-        y, z = divmod(rest, {sz})
-        x, y, z = x - gx, y - gy, z - gz  # offsets from the goal
-        ax, ay, az = abs(x), abs(y), abs(z)
-{"".join(neighbours)}
-    return None, parent
-"""
-    namespace = {"heappop": heapq.heappop, "heappush": heapq.heappush, "math": math}
-    exec(compile(source, f"<astar3d loop, strides {sy} {sz}>", "exec"), namespace)
-    return namespace["loop"]
-
-
-def _unwind(parent: dict[int, int], node: int, sy: int, sz: int) -> np.ndarray:
-    path = []
-    while node >= 0:
-        path.append(node)
+    # Every push follows an expansion's improvement of a neighbour (or is the start).
+    capacity = 26 * min(max_expansions, blocked.size) + 1
+    reached = np.empty(capacity, dtype=np.int64)
+    reached[0] = start
+    n_reached = 1
+    found = False
+    if not (blocked[start] or blocked[goal]):
+        gx, gy, gz = goal // sy, goal % sy // sz, goal % sz
+        a, b, c = abs(start // sy - gx), abs(start % sy // sz - gy), abs(start % sz - gz)
+        a, b, c = _sorted3(a, b, c)
+        h0 = _TIE_BREAKER * (_SQRT3 * a + _SQRT2 * (b - a) + (c - b))
+        # A binary min-heap of (f, g, node), compared as tuples: no two entries are equal
+        # (a node is pushed again only with a lower g), so any heap pops them in the same
+        # order as Python's heapq.
+        heap_f = np.empty(capacity)
+        heap_g = np.empty(capacity)
+        heap_n = np.empty(capacity, dtype=np.int64)
+        heap_f[0], heap_g[0], heap_n[0] = h0, 0.0, start
+        size = 1
+        cost[start] = 0.0
+        parent[start] = -1
+        expansions = 0
+        while size > 0:
+            g, node = heap_g[0], heap_n[0]
+            size -= 1
+            f, gl, nl = heap_f[size], heap_g[size], heap_n[size]
+            i = 0
+            while True:  # sift the last entry down from the root
+                child = 2 * i + 1
+                if child >= size:
+                    break
+                right = child + 1
+                if right < size and (
+                    heap_f[right] < heap_f[child]
+                    or (
+                        heap_f[right] == heap_f[child]
+                        and (
+                            heap_g[right] < heap_g[child]
+                            or (heap_g[right] == heap_g[child] and heap_n[right] < heap_n[child])
+                        )
+                    )
+                ):
+                    child = right
+                if heap_f[child] < f or (
+                    heap_f[child] == f
+                    and (heap_g[child] < gl or (heap_g[child] == gl and heap_n[child] < nl))
+                ):
+                    heap_f[i], heap_g[i], heap_n[i] = heap_f[child], heap_g[child], heap_n[child]
+                    i = child
+                else:
+                    break
+            heap_f[i], heap_g[i], heap_n[i] = f, gl, nl
+            if cost[node] < 0.0:  # expanded already
+                continue
+            if node == goal:
+                found = True
+                break
+            cost[node] = -1.0
+            expansions += 1
+            if expansions > max_expansions:
+                break
+            # The node's offsets from the goal.
+            x, y, z = node // sy - gx, node % sy // sz - gy, node % sz - gz
+            for dx in range(-1, 2):
+                for dy in range(-1, 2):
+                    for dz in range(-1, 2):
+                        moves = abs(dx) + abs(dy) + abs(dz)
+                        if moves == 0:
+                            continue
+                        n = node + dx * sy + dy * sz + dz
+                        if blocked[n]:
+                            continue
+                        step = 1.0 if moves == 1 else (_SQRT2 if moves == 2 else _SQRT3)
+                        t = g + step
+                        if not t < cost[n]:
+                            continue
+                        if cost[n] == np.inf:
+                            reached[n_reached] = n
+                            n_reached += 1
+                        cost[n] = t
+                        parent[n] = node
+                        a, b, c = _sorted3(abs(x + dx), abs(y + dy), abs(z + dz))
+                        f = t + (_W3 * a + _W2 * (b - a) + _TIE_BREAKER * (c - b))
+                        i = size  # sift the new entry up
+                        size += 1
+                        while i > 0:
+                            up = (i - 1) // 2
+                            if heap_f[up] < f or (
+                                heap_f[up] == f
+                                and (heap_g[up] < t or (heap_g[up] == t and heap_n[up] < n))
+                            ):
+                                break
+                            heap_f[i], heap_g[i], heap_n[i] = heap_f[up], heap_g[up], heap_n[up]
+                            i = up
+                        heap_f[i], heap_g[i], heap_n[i] = f, t, n
+    length = 0
+    if found:
+        node = goal
+        while node >= 0:
+            length += 1
+            node = parent[node]
+    path = np.empty((length, 3), dtype=np.int64)
+    node = goal
+    for k in range(length - 1, -1, -1):
+        path[k, 0], path[k, 1], path[k, 2] = node // sy, node % sy // sz, node % sz
         node = parent[node]
-    flat = np.array(path[::-1], dtype=np.int64)
-    x, rest = np.divmod(flat, sy)
-    y, z = np.divmod(rest, sz)
-    return np.stack([x, y, z], axis=1)
+    for k in range(n_reached):
+        cost[reached[k]] = np.inf
+    return path, reached[:n_reached].copy()
+
+
+@numba.njit(cache=True)
+def _sorted3(a: int, b: int, c: int) -> tuple[int, int, int]:
+    """``a, b, c`` in ascending order (the unrolled loop's three compares)."""
+    if a > b:
+        a, b = b, a
+    if b > c:
+        b, c = c, b
+        if a > b:
+            a, b = b, a
+    return a, b, c
 
 
 class SearchCache:
@@ -229,14 +296,13 @@ class SearchCache:
         key: tuple,
         grid: np.ndarray,
         shift: np.ndarray,
-        reached: dict[int, int],
+        reached: np.ndarray,
         goal: tuple[int, int, int],
         path: np.ndarray | None,
     ) -> None:
         """Remember a search on ``grid`` (index i is lattice index i + ``shift``) that
         reached the flat indices ``reached`` and gave ``path``."""
-        flat = np.fromiter(reached, dtype=np.int64, count=len(reached))
-        nodes = np.stack(np.unravel_index(flat, grid.shape), axis=1)
+        nodes = np.stack(np.unravel_index(reached, grid.shape), axis=1)
         low = np.minimum(nodes.min(axis=0) - 1, goal).clip(0)
         high = np.minimum(np.maximum(nodes.max(axis=0) + 2, np.add(goal, 1)), grid.shape)
         box = grid[tuple(slice(a, b) for a, b in zip(low, high, strict=True))].copy()
@@ -291,14 +357,12 @@ def astar_path(
             return None
         ends.append(tuple(int(c) for c in index))
     if cache is None:
-        path = _search(voxel_map.inflated_bytes(), shape, ends[0], ends[1], max_expansions)[0]
+        path = _search(blocked, ends[0], ends[1], max_expansions)[0]
     else:
         shift = np.array([*voxel_map.lattice_origin, 0])
         key = (shape, max_expansions, *(np.add(ends, shift).ravel().tolist()))
         found, path = cache.lookup(key, blocked, shift)
         if not found:
-            path, reached = _search(
-                voxel_map.inflated_bytes(), shape, ends[0], ends[1], max_expansions
-            )
+            path, reached = _search(blocked, ends[0], ends[1], max_expansions)
             cache.store(key, blocked, shift, reached, ends[1], path)
     return None if path is None else voxel_map.voxel_centers(path)

@@ -257,7 +257,6 @@ class VoxelMap:
         self._border[:, :, : p + r] = True
         self._border[:, :, padded[2] - p - r :] = True
         self._inflated = self._border.copy()
-        self._inflated_bytes: bytes | None = None  # its bytes for A*, until it changes
         r = config.inflation_voxels
         offsets = np.stack(
             np.meshgrid(*[np.arange(-r, r + 1)] * 3, indexing="ij"), axis=-1
@@ -311,13 +310,6 @@ class VoxelMap:
         view = self._inflated.view()
         view.setflags(write=False)
         return view
-
-    def inflated_bytes(self) -> bytes:
-        """:attr:`inflated` as bytes (C order), made once per change of the map: every A*
-        of a replan searches the same grid."""
-        if self._inflated_bytes is None:
-            self._inflated_bytes = self._inflated.tobytes()
-        return self._inflated_bytes
 
     @property
     def occupied(self) -> np.ndarray:
@@ -392,7 +384,6 @@ class VoxelMap:
         # window's edges (what entered may lie next to kept obstacles): those slabs are
         # re-derived (~1 ms, where dilating the whole window took ~10 ms).
         self._inflated = self._shifted(self._inflated, shift, False) | self._border
-        self._inflated_bytes = None
         r = self._config.inflation_voxels
         for axis, size in enumerate((nx, ny)):
             step = int(shift[axis])
@@ -419,7 +410,6 @@ class VoxelMap:
     def _reinflate(self) -> None:
         """Inflated grid from scratch: a separable dilation by OR of shifted slices."""
         self._inflated = _dilate(self._occupied, self._config.inflation_voxels) | self._border
-        self._inflated_bytes = None
 
     # -- fusion --------------------------------------------------------------------------
 
@@ -584,8 +574,6 @@ class VoxelMap:
         neighbour's own cube took 2 ms, and 20 times that for 60).
         """
         r = self._config.inflation_voxels
-        if became_free.size or became_occupied.size:
-            self._inflated_bytes = None
         if became_free.size:
             self._redilate_box(became_free, r)
         if became_occupied.size:
