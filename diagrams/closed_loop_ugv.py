@@ -110,6 +110,10 @@ PROTOCOLS = ("challenge", "paper")
 PROTOCOL_TIME_LIMITS = {"challenge": 100.0, "paper": 50.0}  # s
 PLANNER_KINDS = ("dwa", "lflh")
 DEFAULT_LFLH_WEIGHTS = "jackal-2.0"
+# The shipped planner a run uses when none is named, by realism: under ``jackal`` the one
+# trained for the delayed loop (labels 0.2 s along the plan; README, "Learning for the
+# delayed loop"), which ``jackal-2.0`` does not survive.
+REALISM_LFLH_WEIGHTS = {"ideal": DEFAULT_LFLH_WEIGHTS, "jackal": "jackal-2.1"}
 LIDAR_NOISE_STD = 0.001  # m, Hokuyo UST-10 spec; makes trials of one world differ
 STATE_LOG_PERIOD = 0.02  # s (50 Hz)
 REPLAY_PUBLISH_PERIOD = 0.04  # s

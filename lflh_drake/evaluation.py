@@ -331,7 +331,8 @@ def evaluate(
             :func:`~lflh_drake.diagrams.closed_loop_ugv.episode_seed`).
         protocol: ``"challenge"`` (100 s) or ``"paper"`` (50 s).
         workers: worker processes (``spawn``); 1 runs in this process.
-        weights, dwa_config: the planner's weights (LfLH) or preset (DWA).
+        weights, dwa_config: the planner's weights (LfLH; None: the realism's shipped
+            planner, ``REALISM_LFLH_WEIGHTS``) or preset (DWA).
         deployment: how the LfLH planner is deployed: ``"network"``, ``"authors"`` or
             ``"full"`` (:data:`~lflh_drake.planner.safety.DEPLOYMENT_PRESETS`).
         deployment_config: ``SafetyConfig`` field overrides of the preset: a ``.json`` /
@@ -354,6 +355,7 @@ def evaluate(
     from lflh_drake.diagrams.closed_loop_ugv import (
         DEFAULT_LFLH_WEIGHTS,
         LIDAR_NOISE_STD,
+        REALISM_LFLH_WEIGHTS,
         EpisodeSettings,
     )
     from lflh_drake.io import atomic_write_json
@@ -381,7 +383,8 @@ def evaluate(
     if lidar_noise_std is None:
         lidar_noise_std = LIDAR_NOISE_STD
     if planner_factory is None and planner == "lflh":
-        weights = weights or DEFAULT_LFLH_WEIGHTS
+        # an unknown realism is reported by EpisodeSettings below
+        weights = weights or REALISM_LFLH_WEIGHTS.get(realism, DEFAULT_LFLH_WEIGHTS)
     is_lflh = planner_factory is None and planner == "lflh"
     overrides = _deployment_overrides(deployment, deployment_config) if is_lflh else {}
     if footprint not in FOOTPRINTS:
@@ -725,7 +728,8 @@ def add_evaluate_parser(subparsers: argparse._SubParsersAction) -> argparse.Argu
         "--weights",
         default=None,
         metavar="PATH",
-        help="LfLH planner file or shipped name (default jackal-2.0)",
+        help="LfLH planner file or shipped name (default jackal-2.0; jackal-2.1 under "
+        "--realism jackal)",
     )
     parser.add_argument(
         "--dwa-config", default="fast", choices=DWA_CONFIG_CHOICES, help="DWA preset"

@@ -146,11 +146,13 @@ def run_pipeline(args: argparse.Namespace) -> int:
 
 
 def run_compare(args: argparse.Namespace) -> int:
+    from lflh_drake.diagrams.closed_loop_ugv import REALISM_LFLH_WEIGHTS
     from lflh_drake.evaluation import evaluate
 
     out = Path(args.out)
-    lflh_label = "LfLH " + args.weights.removeprefix("jackal-")
-    lflh_folder = out / "lflh" / args.weights.removeprefix("jackal-")
+    weights = args.weights or REALISM_LFLH_WEIGHTS[args.realism]
+    lflh_label = "LfLH " + weights.removeprefix("jackal-")
+    lflh_folder = out / "lflh" / weights.removeprefix("jackal-")
     # Each deployment gets its own folder, so comparing presets never trips the resume check.
     variant = [args.deployment] if args.deployment != "full" or args.deployment_config else []
     if args.deployment_config:
@@ -159,7 +161,7 @@ def run_compare(args: argparse.Namespace) -> int:
         lflh_label += f" ({', '.join(variant)})"
         lflh_folder = lflh_folder.with_name("-".join([lflh_folder.name, *variant]))
     lflh_options = {
-        "weights": args.weights,
+        "weights": weights,
         "deployment": args.deployment,
         "deployment_config": args.deployment_config,
     }
@@ -279,7 +281,12 @@ def add_pipeline_parsers(verbs: argparse._SubParsersAction) -> None:
     )
 
     compare = verbs.add_parser("compare", help="shipped LfLH planner vs DWA on BARN worlds")
-    compare.add_argument("--weights", default="jackal-2.0")
+    compare.add_argument(
+        "--weights",
+        default=None,
+        help="LfLH planner file or shipped name (default jackal-2.0; jackal-2.1 under "
+        "--realism jackal)",
+    )
     compare.add_argument("--indices", default="0:300:60")
     compare.add_argument("--worlds", default="barn", help="'barn', 'tuning' or a world set .npz")
     compare.add_argument(

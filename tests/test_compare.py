@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import lflh_drake.evaluation as evaluation
 from lflh_drake.cli import main
@@ -56,3 +57,17 @@ def test_compare_runs_every_method_with_the_trials_asked(tmp_path, monkeypatch, 
 def test_compare_refuses_zero_trials(tmp_path, capsys):
     assert main(["compare", "--trials", "0", "--quiet", "--out", str(tmp_path / "c")]) == 2
     assert "--trials must be >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("realism", "weights"), [("ideal", "jackal-2.0"), ("jackal", "jackal-2.1")]
+)
+def test_compare_defaults_to_the_planner_shipped_for_the_realism(
+    tmp_path, monkeypatch, realism, weights
+):
+    calls: list[dict] = []
+    monkeypatch.setattr(evaluation, "evaluate", _fake_evaluate(calls))
+    out = tmp_path / "compare"
+    assert main(["compare", "--realism", realism, "--quiet", "--out", str(out)]) == 0
+    assert calls[0]["weights"] == weights
+    assert calls[0]["out_dir"].parent == out / "lflh"
