@@ -138,7 +138,7 @@ def held_command_rollout(
     the same model as :func:`rollout`, vectorised over time for the planners' checks.
 
     Args:
-      state: (5,) initial state.
+      state: (5,) initial state shared by all commands, or (K, 5), one per command.
       commands: (K, 2) held commands.
       horizons: (K,) rollout length of each command (s, > 0).
       num_poses: poses returned per command, evenly spaced in time up to its horizon.
@@ -154,11 +154,16 @@ def held_command_rollout(
         raise ValueError(
             "held_command_rollout needs num_poses, samples_per_pose >= 1, horizons > 0"
         )
+    if state.ndim > 1 and state.shape[0] != commands.shape[0]:
+        raise ValueError(
+            f"held_command_rollout: {state.shape[0]} states for {commands.shape[0]} commands"
+        )
+    state = np.broadcast_to(state, (commands.shape[0], STATE_SIZE))
     fractions = np.linspace(0.0, 1.0, num_poses * samples_per_pose + 1)
     times = horizons[:, None] * fractions  # (K, S)
-    velocity = held_velocity(state[3:5], commands, times, config)  # (K, S, 2)
+    velocity = held_velocity(state[:, 3:5], commands, times, config)  # (K, S, 2)
     dt = np.diff(times, axis=1)[..., None]
-    yaw = state[2] + np.concatenate(
+    yaw = state[:, 2:3] + np.concatenate(
         [
             np.zeros((len(commands), 1)),
             np.cumsum(0.5 * dt[..., 0] * (velocity[:, 1:, 1] + velocity[:, :-1, 1]), axis=1),
@@ -166,7 +171,7 @@ def held_command_rollout(
         axis=1,
     )
     planar = velocity[..., 0:1] * np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
-    xy = state[:2] + np.concatenate(
+    xy = state[:, None, :2] + np.concatenate(
         [
             np.zeros((len(commands), 1, 2)),
             np.cumsum(0.5 * dt * (planar[:, 1:] + planar[:, :-1]), axis=1),

@@ -228,6 +228,36 @@ def test_the_checks_braking_limit_sets_where_a_stop_ends():
             SafetyConfig(check_linear_acceleration=bad)
 
 
+def test_a_braking_tail_requires_a_stop_to_stay_possible():
+    # At 2 m/s straight on, hold (2, 0) and check only 0.05 s of it: 0.1 m, clear of a
+    # wall 0.3 m ahead of the bumper. Braking after 0.04 s (0.08 m) at 4.5 m/s^2 needs
+    # 0.444 m more (plus < 2 cm of lag), so with the tail the command is unsafe; at the
+    # kinematic 20 m/s^2 the stop takes 0.1 m (plus the lag) and it stays safe.
+    velocity = np.array([2.0, 0.0])
+    command = np.array([2.0, 0.0])
+    short = {"horizon": 0.05, "min_travel": 0.0}
+    bumper = JACKAL.footprint[0] / 2.0
+    wall_B = np.stack([np.full(41, bumper + 0.3), np.linspace(-0.4, 0.4, 41)], axis=1)
+    assert command_is_safe(command, velocity, wall_B, SafetyConfig(**short))
+    slow = {**short, "check_linear_acceleration": 4.5}
+    assert command_is_safe(command, velocity, wall_B, SafetyConfig(**slow))
+    assert not command_is_safe(command, velocity, wall_B, SafetyConfig(**slow, brake_after=0.04))
+    assert command_is_safe(command, velocity, wall_B, SafetyConfig(**short, brake_after=0.04))
+    # 0.08 + 0.444 + lag < 0.55 m: a wall 0.56 m ahead leaves room to stop, 0.50 m not
+    far = wall_B + [0.26, 0.0]
+    assert command_is_safe(command, velocity, far, SafetyConfig(**slow, brake_after=0.04))
+    near = wall_B + [0.20, 0.0]
+    assert not command_is_safe(command, velocity, near, SafetyConfig(**slow, brake_after=0.04))
+    # a batch is checked command by command: braking from a slower hand-over fits
+    batch = np.array([[2.0, 0.0], [0.5, 0.0]])
+    slow_start = np.array([0.5, 0.0])
+    safe = commands_are_safe(batch, slow_start, near, SafetyConfig(**slow, brake_after=0.04))
+    assert safe.tolist() == [True, True]
+    for bad in (-0.1, math.nan):
+        with pytest.raises(ValueError, match="brake_after"):
+            SafetyConfig(brake_after=bad)
+
+
 def test_checked_poses_follow_travel_and_rotation():
     config = SafetyConfig()
     command = np.array([[0.1, 2.0]])

@@ -155,6 +155,12 @@ class SafetyConfig:
     # (benchmarks/bench_jackal_fidelity.py); a check that assumes 20 m/s^2 finds a stop
     # "safe" 0.3 m too late.
     check_linear_acceleration: float | None = None
+    # s: also require that the robot, after holding the command this long, can still
+    # brake to rest (command (0, 0)) clear. The check tests each command only over its
+    # horizon, so at speed a command can pass while the next step finds nothing safe and
+    # braking comes too late; one control period (0.04 s) makes "stop at the next step"
+    # always available. None: no braking tail (the paper's check).
+    brake_after: float | None = None
 
     def __post_init__(self) -> None:
         positive = ("horizon", "step", "max_pose_travel", "max_pose_rotation")
@@ -198,6 +204,14 @@ class SafetyConfig:
             raise ValueError(
                 "SafetyConfig.check_linear_acceleration must be a finite number > 0 (m/s^2) "
                 f"or null, got {self.check_linear_acceleration}"
+            )
+
+        if self.brake_after is not None and not (
+            math.isfinite(self.brake_after) and self.brake_after >= 0.0
+        ):
+            raise ValueError(
+                f"SafetyConfig.brake_after must be a finite number >= 0 (s) or null, got "
+                f"{self.brake_after}"
             )
 
     def rollout_robot(self, robot: JackalConfig) -> JackalConfig:
@@ -401,6 +415,8 @@ def commands_are_safe(
             start, start[None, 3:], np.array([config.command_latency]), 1, model
         )[0, -1]
     states = held_command_rollout(start, commands, horizons, num_poses, model)
+    if config.brake_after is not None:
+        states = np.concatenate([states, _braking_tails(start, commands, config, model)], axis=1)
     poses = states[..., :3].reshape(-1, 3)
     # Only points the footprint can reach matter; the rest cost time at every pose.
     reach = np.max(np.hypot(poses[:, 0], poses[:, 1])) + np.hypot(*footprint) / 2.0
@@ -416,7 +432,25 @@ def commands_are_safe(
     hits = contains_points(points[~inside_now], poses, footprint, config.padding)
     if len(margin_points):
         hits |= contains_points(margin_points, poses, robot.collision_footprint)
-    return ~hits.reshape(len(commands), num_poses).any(axis=1)
+    return ~hits.reshape(len(commands), -1).any(axis=1)
+
+
+def _braking_tails(
+    start: np.ndarray, commands: np.ndarray, config: SafetyConfig, model: JackalConfig
+) -> np.ndarray:
+    """(K, P, 5) states of braking to rest after holding each command ``brake_after`` s."""
+    if config.brake_after > 0.0:
+        hold = np.full(len(commands), config.brake_after)
+        handover = held_command_rollout(start, commands, hold, 1, model)[:, -1]
+    else:
+        handover = np.broadcast_to(start, (len(commands), len(start)))
+    # to rest within the ramp at the limits plus the lag's tail (5 time constants)
+    ramp = np.max(np.abs(handover[:, 3:5]) / model.acceleration_limits)
+    horizons = np.full(len(commands), ramp + 5.0 * model.tracking_time_constant)
+    stop = np.zeros_like(commands)
+    peak = np.max(np.abs(handover[:, 3:5]), axis=0)
+    num_poses = checked_pose_count(stop, peak, horizons, config)
+    return held_command_rollout(handover, stop, horizons, num_poses, model)
 
 
 def command_is_safe(
