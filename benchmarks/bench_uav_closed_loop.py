@@ -32,9 +32,13 @@ import functools  # noqa: E402
 import time  # noqa: E402
 from collections import defaultdict  # noqa: E402
 
+import numpy as np  # noqa: E402
+
 from lflh_drake.diagrams import closed_loop_uav  # noqa: E402
 from lflh_drake.diagrams.closed_loop_uav import TrialSettings, run_trial  # noqa: E402
 from lflh_drake.diagrams.uav_collection import ego_planner_config  # noqa: E402
+from lflh_drake.ego_planner import EgoPairSolver  # noqa: E402
+from lflh_drake.navigation import astar3d, ego_local_planner, ego_replan  # noqa: E402
 from lflh_drake.navigation.ego_local_planner import EgoLocalPlanner  # noqa: E402
 from lflh_drake.systems.depth_camera import DepthCamera  # noqa: E402
 from lflh_drake.systems.ego_planner_system import EgoPlannerSystem  # noqa: E402
@@ -67,6 +71,10 @@ def _instrument() -> None:
     EgoPlannerSystem._replan = _timed("ego replan event", EgoPlannerSystem._replan)
     Se3Controller._update = _timed("controller", Se3Controller._update)
     FlightMonitor.__call__ = _timed("monitor", FlightMonitor.__call__)
+    # Inside planning: the A* searches (the planner's and the guide path's) and the solves.
+    ego_local_planner.astar_path = _timed("A*", ego_local_planner.astar_path)
+    ego_replan.astar_path = _timed("A*", ego_replan.astar_path)
+    EgoPairSolver.solve = _timed("CasADi solves", EgoPairSolver.solve)
     closed_loop_uav.shortest_paths = _timed("l_i after the trial", closed_loop_uav.shortest_paths)
 
 
@@ -79,6 +87,14 @@ def main() -> None:
     build_started = time.thread_time()
     EgoLocalPlanner(ego_planner_config()).solver.prepare(range(9, 33))
     build_time = time.thread_time() - build_started
+    # The A* kernel's first call compiles it (numba, ~2 s), or loads it from numba's cache.
+    kernel_started = time.thread_time()
+    tiny = np.ones((3, 3, 3), dtype=bool)
+    tiny[1, 1, 1] = False
+    astar3d.astar_search(tiny, (1, 1, 1), (1, 1, 1))
+    kernel_time = time.thread_time() - kernel_started
+    cached = bool(astar3d._astar_kernel.stats.cache_hits)
+    kernel_how = "loaded from numba's cache" if cached else "compiled"
     captured = {}
 
     class TimedSimulator(closed_loop_uav.Simulator):
@@ -116,11 +132,6 @@ def main() -> None:
         f"{planner.get('num_replans')} replans ({planner.get('num_failures')} failed), "
         f"{planner.get('num_emergency_stops')} emergency stops"
     )
-    cache = flight.planner.search_cache
-    print(
-        f"A* searches: {cache.hits + cache.misses} ({cache.hits} answered by the search "
-        "cache, the map unchanged where they had read it)"
-    )
     components = [
         ("camera (160x120 rays of 640x480, 30 Hz)", _spent["camera"], _calls["camera"]),
         ("fusion (30 Hz)", times.fusion, times.fusions),
@@ -135,7 +146,11 @@ def main() -> None:
     named = sum(total for _, total, _ in components)
     components.append(("plant, integrator, Drake (the rest)", _spent["loop"] - named, 0))
     print(f"\n{'component':<42}{'ms per simulated s':>20}{'calls per s':>13}")
-    for name, total, calls in components:
+    parts = [
+        ("  of which A* (numba)", _spent["A*"], _calls["A*"]),
+        ("  of which CasADi solves", _spent["CasADi solves"], _calls["CasADi solves"]),
+    ]
+    for name, total, calls in components[:4] + parts + components[4:]:
         rate = f"{calls / seconds:13.1f}" if calls else f"{'':13}"
         print(f"{name:<42}{1e3 * total / seconds:>20.1f}{rate}")
     loop_ms = 1e3 * _spent["loop"] / seconds
@@ -146,7 +161,8 @@ def main() -> None:
         f"target >= {1e3 / TARGET_MS_PER_SECOND:.0f} x, <= {TARGET_MS_PER_SECOND:.0f} ms/s)"
     )
     print(
-        f"outside the loop: CasADi builds {build_time:.1f} s, set-up and l_i "
+        f"outside the loop: CasADi builds {build_time:.1f} s, A* kernel {kernel_how} in "
+        f"{kernel_time:.2f} s, set-up and l_i "
         f"{cpu_total - _spent['loop']:.1f} s CPU (l_i {_spent['l_i after the trial']:.1f} s); "
         f"whole trial {wall_total:.1f} s wall"
     )

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lflh_drake.navigation import astar3d
-from lflh_drake.navigation.astar3d import SearchCache, astar_path, astar_search
+from lflh_drake.navigation.astar3d import astar_path, astar_search
 from lflh_drake.navigation.voxel_map import VoxelMap, VoxelMapConfig
 
 
@@ -38,6 +38,18 @@ def test_a_wall_with_one_gap_gives_the_path_by_hand():
     expected = [(1, 1, 1), (2, 2, 1), (3, 3, 1), (4, 2, 1), (5, 1, 1)]
     np.testing.assert_array_equal(path, expected)
     assert path.dtype == np.int64
+
+
+def test_between_two_gaps_of_equal_cost_the_lower_flat_index_wins_as_in_heapq():
+    # The wall at x = 3 has gaps at y = 1 and y = 3: mirror images, equal f and g all the
+    # way. Entries (f, g, node) compare as tuples, so (3, 1, 1), the lower flat index, is
+    # expanded first and becomes the parent of (4, 2, 1).
+    grid = np.ones((7, 5, 3), dtype=bool)
+    grid[1:6, 1:4, 1] = False
+    grid[3, 2, 1] = True
+    path = astar_search(grid, (1, 2, 1), (5, 2, 1))
+    np.testing.assert_array_equal(path, [(1, 2, 1), (2, 2, 1), (3, 1, 1), (4, 2, 1), (5, 2, 1)])
+    np.testing.assert_array_equal(path, reference_search(grid, (1, 2, 1), (5, 2, 1), 20000))
 
 
 def test_searches_leave_the_kernels_workspace_as_they_found_it():
@@ -118,9 +130,9 @@ _TIE = 1.0001
 _REF_W3, _REF_W2 = _TIE * math.sqrt(3.0), _TIE * math.sqrt(2.0)
 
 
-def reference_search(grid: np.ndarray, start, goal, max_expansions, reads=None):
-    """The A* loop before it was unrolled (commit f1a9774), verbatim but for names; it
-    adds the flat index of every voxel it reads to ``reads`` if given."""
+def reference_search(grid: np.ndarray, start, goal, max_expansions):
+    """The Python A* loop before it was unrolled and compiled (commit f1a9774), verbatim
+    but for names."""
     import heapq
     import itertools
 
@@ -129,8 +141,6 @@ def reference_search(grid: np.ndarray, start, goal, max_expansions, reads=None):
     sy, sz = shape[1] * shape[2], shape[2]
     start_flat = start[0] * sy + start[1] * sz + start[2]
     goal_flat = goal[0] * sy + goal[1] * sz + goal[2]
-    reads = set() if reads is None else reads
-    reads.update((start_flat, goal_flat))
     if grid[start_flat] or grid[goal_flat]:
         return None
     closed = bytearray(grid)
@@ -164,7 +174,6 @@ def reference_search(grid: np.ndarray, start, goal, max_expansions, reads=None):
         x, y, z = x - gx, y - gy, z - gz
         for offset, dx, dy, dz, step in neighbours:
             neighbour = node + offset
-            reads.add(neighbour)
             if closed[neighbour]:
                 continue
             tentative = g + step
@@ -231,95 +240,24 @@ def test_on_an_open_grid_equal_costs_tie_as_the_reference():
         )
 
 
-# -- the search cache ---------------------------------------------------------------------
-
-
-def forest_map(rng: np.random.Generator, center=(0.0, 0.0)) -> VoxelMap:
-    voxel_map = VoxelMap(VoxelMapConfig(window_size=6.0, inflation=0.2), center=center)
-    add_pillars(voxel_map, rng, 12)
-    return voxel_map
-
-
-def add_pillars(voxel_map: VoxelMap, rng: np.random.Generator, count: int) -> None:
-    for _ in range(count):
-        x, y = rng.uniform(-4.0, 4.0, 2)
-        z = np.arange(0.0, 2.5, 0.05)
-        points = np.column_stack([np.full_like(z, x), np.full_like(z, y), z])
-        voxel_map.mark_occupied(points + rng.uniform(-0.1, 0.1, (1, 3)))
-
-
-def test_cached_searches_give_the_uncached_paths_as_the_map_changes_and_scrolls():
+def test_on_a_voxel_maps_inflated_grid_the_search_gives_the_reference_loops_path():
+    # The grid as the planner passes it (a read-only view of a whole window), pillars in it.
+    voxel_map = VoxelMap(VoxelMapConfig(window_size=6.0, inflation=0.2), center=(0.35, -0.7))
     rng = np.random.default_rng(11)
-    voxel_map = forest_map(rng)
-    cache = SearchCache()
-    pairs = [rng.uniform([-2.5, -2.5, 0.3], [2.5, 2.5, 2.4], (2, 3)) for _ in range(12)]
-    compared = 0
-    for step in range(40):
-        if step % 4 == 1:
-            add_pillars(voxel_map, rng, 1)  # the map changes somewhere
-        if step % 10 == 5:
-            voxel_map.recenter(rng.uniform(-0.8, 0.8, 2), force=False)
-            voxel_map.recenter(voxel_map.center + [1.05, 0.0])  # scrolls by whole voxels
-        for start, goal in pairs[step % 3 :: 3]:
-            expected = astar_path(voxel_map, start, goal, 3000)
-            got = astar_path(voxel_map, start, goal, 3000, cache)
-            if expected is None:
-                assert got is None
-            else:
-                np.testing.assert_array_equal(got, expected)
-                compared += 1
-    assert compared > 50
-    # Most repeats were answered from the cache, and some had to be searched again.
-    assert cache.hits > 40 and cache.misses > 20
-
-
-def test_a_change_inside_what_a_search_read_is_not_served_from_the_cache():
-    voxel_map = VoxelMap(VoxelMapConfig(window_size=6.0, inflation=0.1), center=(0.0, 0.0))
-    cache = SearchCache()
-    start, goal = [-1.0, 0.05, 1.0], [1.0, 0.05, 1.0]
-    straight = astar_path(voxel_map, start, goal, cache=cache)
-    assert np.ptp(straight[:, 1]) == 0.0  # free space: straight along x
-    np.testing.assert_array_equal(astar_path(voxel_map, start, goal, cache=cache), straight)
-    assert cache.hits == 1
-    # A wall across the straight path: the cached path would cross it.
-    y, z = np.meshgrid(np.arange(-0.5, 0.5, 0.05), np.arange(0.5, 1.5, 0.05))
-    voxel_map.mark_occupied(np.column_stack([np.zeros(y.size), y.ravel(), z.ravel()]))
-    detour = astar_path(voxel_map, start, goal, cache=cache)
-    assert cache.hits == 1 and not voxel_map.is_occupied(detour).any()
-    np.testing.assert_array_equal(detour, astar_path(voxel_map, start, goal))
-    # A change far from everything the search read keeps the entry.
-    voxel_map.mark_occupied([[2.8, 2.8, 2.0]])
-    np.testing.assert_array_equal(astar_path(voxel_map, start, goal, cache=cache), detour)
-    assert cache.hits == 2
-
-
-def test_a_cache_entry_covers_every_voxel_its_search_read():
-    rng = np.random.default_rng(13)
-    voxel_map = forest_map(rng, center=(0.35, -0.72))
-    for _ in range(25):
-        cache = SearchCache()
-        start, goal = rng.uniform([-2.5, -2.5, 0.3], [2.5, 2.5, 2.4], (2, 3))
-        path = astar_path(voxel_map, start, goal, 3000, cache)
-        if path is None or len(cache) == 0:
-            continue
-        ((key, (low, high, _, _)),) = cache._entries.items()
-        reads = set()
-        ends = np.reshape(key[2:], (2, 3)) - [*voxel_map.lattice_origin, 0]
-        reference_search(voxel_map.inflated.copy(), *(tuple(e) for e in ends), 3000, reads)
-        read = np.stack(np.unravel_index(sorted(reads), voxel_map.inflated.shape), axis=1)
-        read += [*voxel_map.lattice_origin, 0]
-        assert np.all(read >= low) and np.all(read < high)
-        # ... and not much more: the box is the reads' bounding box widened by a voxel.
-        assert np.all(read.min(axis=0) - low <= 1) and np.all(high - read.max(axis=0) <= 2)
-
-
-def test_the_cache_keeps_to_its_byte_budget():
-    rng = np.random.default_rng(5)
-    voxel_map = forest_map(rng)
-    cache = SearchCache(max_bytes=30_000)
+    for x, y in rng.uniform(-3.0, 3.0, (12, 2)):
+        z = np.arange(0.0, 2.5, 0.05)
+        voxel_map.mark_occupied(np.column_stack([np.full_like(z, x), np.full_like(z, y), z]))
+    grid = voxel_map.inflated
+    outcomes = {"path": 0, "none": 0}
     for _ in range(30):
-        start, goal = rng.uniform([-2.5, -2.5, 0.3], [2.5, 2.5, 2.4], (2, 3))
-        astar_path(voxel_map, start, goal, 3000, cache)
-    assert 0 < len(cache) < 30 and cache._bytes <= 30_000
-    with pytest.raises(ValueError, match="max_bytes"):
-        SearchCache(max_bytes=-1)
+        start, goal = random_free_voxel(rng, grid), random_free_voxel(rng, grid)
+        cap = int(rng.choice([30, 3000]))  # some end at the cap
+        expected = reference_search(grid, start, goal, cap)
+        got = astar_search(grid, start, goal, cap)
+        if expected is None:
+            assert got is None
+            outcomes["none"] += 1
+        else:
+            np.testing.assert_array_equal(got, expected)
+            outcomes["path"] += 1
+    assert outcomes["path"] > 10 and outcomes["none"] > 0

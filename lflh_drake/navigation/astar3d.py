@@ -8,16 +8,16 @@ The search is a numba kernel (:func:`_astar_kernel`, compiled once per machine i
 numba's cache): flat arrays in, the path and the reached nodes out. Its heap orders
 entries by (f, g, node), as the Python ``heapq`` loop it replaced did, and computes f with
 the same float operations in the same order: the same paths (``tests/test_astar3d.py``
-keeps that loop as the reference). A :class:`SearchCache` remembers searches with the part
-of the grid they read, in lattice coordinates: the replans of one obstacle search between
-the same voxels while the map changes elsewhere.
+keeps that loop as the reference). Measured in one closed-loop trial on one core
+(``benchmarks/bench_uav_closed_loop.py``), a search takes ~70 us, where the Python loop
+took ~1 ms; the Python loop's cache of searches made on unchanged voxels cost more than
+it saved with the kernel and went.
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from collections import OrderedDict
 
 import numba
 import numpy as np
@@ -68,7 +68,7 @@ def astar_search(
             raise ValueError(f"blocked's outer layer must be all True (not along axis {axis})")
     if max_expansions < 1:
         raise ValueError(f"max_expansions must be >= 1, got {max_expansions}")
-    return _search(blocked, start, goal, max_expansions)[0]
+    return _search(blocked, start, goal, max_expansions)
 
 
 def _search(
@@ -76,17 +76,15 @@ def _search(
     start: tuple[int, int, int],
     goal: tuple[int, int, int],
     max_expansions: int,
-) -> tuple[np.ndarray | None, np.ndarray]:
-    """:func:`astar_search` with its arguments checked; also the flat indices (C order)
-    of the nodes it reached: every voxel it read lies within one voxel of them or is
-    ``goal``."""
+) -> np.ndarray | None:
+    """:func:`astar_search` with its arguments checked."""
     shape = blocked.shape
     # One read-only flat view, whatever the caller's array: one compiled specialisation.
     flat = np.ascontiguousarray(blocked).reshape(-1).view(np.uint8)
     flat.flags.writeable = False
     sy, sz = shape[1] * shape[2], shape[2]
     cost, parent = _workspace(flat.size)
-    path, reached = _astar_kernel(
+    path = _astar_kernel(
         flat,
         sy,
         sz,
@@ -96,7 +94,7 @@ def _search(
         cost,
         parent,
     )
-    return (path if path.shape[0] else None), reached
+    return path if path.shape[0] else None
 
 
 @functools.lru_cache(maxsize=4)
@@ -117,19 +115,18 @@ def _astar_kernel(
     max_expansions: int,
     cost: np.ndarray,
     parent: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> np.ndarray:
     """A* on the flat grid ``blocked`` (uint8, C order, strides (sy, sz, 1), outer layer
     blocked) from flat index ``start`` to ``goal``.
 
     ``cost`` (float64, all inf) and ``parent`` (int64) are workspaces of the grid's size;
     ``cost`` is all inf again on return, an expanded node's cost is -1 meanwhile (its
     "closed" mark: no new cost is below it). Returns the path's (L, 3) voxel indices (L =
-    0 when the goal is not reached within ``max_expansions``) and the flat indices of the
-    nodes reached.
+    0 when the goal is not reached within ``max_expansions``).
     """
     # Every push follows an expansion's improvement of a neighbour (or is the start).
     capacity = 26 * min(max_expansions, blocked.size) + 1
-    reached = np.empty(capacity, dtype=np.int64)
+    reached = np.empty(capacity, dtype=np.int64)  # the nodes whose cost to reset
     reached[0] = start
     n_reached = 1
     found = False
@@ -235,7 +232,7 @@ def _astar_kernel(
         node = parent[node]
     for k in range(n_reached):
         cost[reached[k]] = np.inf
-    return path, reached[:n_reached].copy()
+    return path
 
 
 @numba.njit(cache=True)
@@ -250,92 +247,18 @@ def _sorted3(a: int, b: int, c: int) -> tuple[int, int, int]:
     return a, b, c
 
 
-class SearchCache:
-    """Recent searches of :func:`astar_path`, each with the part of the grid it read.
-
-    A search's path depends only on its ends, its cap and the voxels it read (those
-    within one voxel of the nodes it reached): when these are the same, so is the path.
-    Entries are kept in lattice coordinates (the window's x and y origin added), as the
-    search is the same wherever the window lies, and the grid's box is compared voxel by
-    voxel before an entry is used. Least recently used entries go first once their boxes
-    and paths take more than ``max_bytes``.
-    """
-
-    def __init__(self, max_bytes: int = 16_000_000) -> None:
-        if max_bytes < 0:
-            raise ValueError(f"max_bytes must be >= 0, got {max_bytes}")
-        self._max_bytes = max_bytes
-        self._bytes = 0
-        self._entries: OrderedDict[tuple, tuple] = OrderedDict()
-        self.hits = 0
-        self.misses = 0
-
-    def __len__(self) -> int:
-        return len(self._entries)
-
-    def lookup(
-        self, key: tuple, grid: np.ndarray, shift: np.ndarray
-    ) -> tuple[bool, np.ndarray | None]:
-        """(found, path in grid indices) for ``key`` on ``grid``, whose index i is lattice
-        index i + ``shift``."""
-        entry = self._entries.get(key)
-        if entry is not None:
-            low, high, box, path = entry
-            low, high = low - shift, high - shift
-            if np.all(low >= 0) and np.all(high <= grid.shape):
-                window = tuple(slice(a, b) for a, b in zip(low, high, strict=True))
-                if np.array_equal(grid[window], box):
-                    self._entries.move_to_end(key)
-                    self.hits += 1
-                    return True, None if path is None else path - shift
-        self.misses += 1
-        return False, None
-
-    def store(
-        self,
-        key: tuple,
-        grid: np.ndarray,
-        shift: np.ndarray,
-        reached: np.ndarray,
-        goal: tuple[int, int, int],
-        path: np.ndarray | None,
-    ) -> None:
-        """Remember a search on ``grid`` (index i is lattice index i + ``shift``) that
-        reached the flat indices ``reached`` and gave ``path``."""
-        nodes = np.stack(np.unravel_index(reached, grid.shape), axis=1)
-        low = np.minimum(nodes.min(axis=0) - 1, goal).clip(0)
-        high = np.minimum(np.maximum(nodes.max(axis=0) + 2, np.add(goal, 1)), grid.shape)
-        box = grid[tuple(slice(a, b) for a, b in zip(low, high, strict=True))].copy()
-        path = None if path is None else path + shift
-        size = box.nbytes + (0 if path is None else path.nbytes)
-        if size > self._max_bytes:
-            return
-        if key in self._entries:
-            self._forget(key)
-        self._entries[key] = (low + shift, high + shift, box, path)
-        self._bytes += size
-        while self._bytes > self._max_bytes:
-            self._forget(next(iter(self._entries)))
-
-    def _forget(self, key: tuple) -> None:
-        _, _, box, path = self._entries.pop(key)
-        self._bytes -= box.nbytes + (0 if path is None else path.nbytes)
-
-
 def astar_path(
     voxel_map: VoxelMap,
     start: ArrayLike,
     goal: ArrayLike,
     max_expansions: int = 20000,
-    cache: SearchCache | None = None,
 ) -> np.ndarray | None:
     """A* between two points of W on ``voxel_map``'s inflated grid.
 
     As Ego-Planner does, an end that lies in an inflated voxel is moved toward the other
     end, a voxel at a time, until it is free. Returns (L, 3) voxel centres in W from
     (near) ``start`` to (near) ``goal``, or None when either end is outside the window,
-    the ends cannot be freed, or the search fails. With ``cache``, a search already
-    made on the same voxels is not made again (the same result).
+    the ends cannot be freed, or the search fails.
     """
     start = np.asarray(start, dtype=np.float64).reshape(3)
     goal = np.asarray(goal, dtype=np.float64).reshape(3)
@@ -356,13 +279,5 @@ def astar_path(
         else:
             return None
         ends.append(tuple(int(c) for c in index))
-    if cache is None:
-        path = _search(blocked, ends[0], ends[1], max_expansions)[0]
-    else:
-        shift = np.array([*voxel_map.lattice_origin, 0])
-        key = (shape, max_expansions, *(np.add(ends, shift).ravel().tolist()))
-        found, path = cache.lookup(key, blocked, shift)
-        if not found:
-            path, reached = _search(blocked, ends[0], ends[1], max_expansions)
-            cache.store(key, blocked, shift, reached, ends[1], path)
+    path = _search(blocked, ends[0], ends[1], max_expansions)
     return None if path is None else voxel_map.voxel_centers(path)

@@ -50,7 +50,7 @@ from pydrake.trajectories import BsplineTrajectory
 
 from lflh_drake import bspline
 from lflh_drake.ego_planner import EgoPairSolver, EgoPlannerConfig
-from lflh_drake.navigation.astar3d import SearchCache, astar_path
+from lflh_drake.navigation.astar3d import astar_path
 from lflh_drake.navigation.voxel_map import VoxelMap, VoxelMapConfig
 
 # Ego-Planner refuses plans from start states this close to the target.
@@ -528,8 +528,8 @@ class EgoLocalPlanner:
     """Ego-Planner's replan (see the module docstring) on a :class:`VoxelMap`.
 
     Holds the pair solver, whose CasADi Functions are built once per number of control
-    points and cached, and a cache of A* searches, so keep one planner per flight (or
-    share it: neither changes a plan).
+    points and cached, so keep one planner per flight (or share it: that does not change
+    a plan).
     """
 
     def __init__(self, config: EgoLocalPlannerConfig | None = None) -> None:
@@ -540,7 +540,6 @@ class EgoLocalPlanner:
             )
         self._config = config
         self._solver = EgoPairSolver(config.problem_config(), pair_slots=config.pair_slots)
-        self._search_cache = SearchCache()
 
     @property
     def config(self) -> EgoLocalPlannerConfig:
@@ -550,12 +549,6 @@ class EgoLocalPlanner:
     def solver(self) -> EgoPairSolver:
         """The pair solver (``solver.prepare(range(9, 33))`` builds its Functions ahead)."""
         return self._solver
-
-    @property
-    def search_cache(self) -> SearchCache:
-        """The A* searches' cache (:class:`~lflh_drake.navigation.astar3d.SearchCache`:
-        a search is reused only where the map it read is unchanged, so the same paths)."""
-        return self._search_cache
 
     # -- initial trajectory --------------------------------------------------------------
 
@@ -701,7 +694,6 @@ class EgoLocalPlanner:
             control[in_id],
             control[out_id],
             self._config.astar_max_expansions,
-            self._search_cache,
         )
         stats["astar_time"] += _time.thread_time() - t0
         stats["astar_calls"] += 1

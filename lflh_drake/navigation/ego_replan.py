@@ -79,7 +79,7 @@ class EgoReplanFsm:
 
     Attributes:
         planner: the replan algorithm (shareable between flights: it holds only the
-            CasADi Functions and a cache of A* searches checked against the map).
+            CasADi Functions).
         map: the local voxel map.
         trajectory: the plan being flown (absolute time).
         mode: the FSM state.
@@ -229,7 +229,6 @@ class EgoReplanFsm:
                     start_state[0],
                     target,
                     self.config.astar_max_expansions,
-                    self.planner.search_cache,
                 )
                 if options["guide"] is None:
                     continue
