@@ -258,6 +258,33 @@ def test_a_braking_tail_requires_a_stop_to_stay_possible():
             SafetyConfig(brake_after=bad)
 
 
+def test_a_turn_rate_margin_also_checks_the_tighter_arc():
+    # At (1 m/s, 1 rad/s), holding that command for 2 s ends at the 1 m circle's point at
+    # 2 rad, (sin 2, 1 - cos 2) = (0.91, 1.42); turning 30 % faster it ends on the
+    # 0.77 m circle at 2.6 rad, (0.40, 1.43), up to the 0.05 s lag, which turns it
+    # 0.015 rad late (2 cm). A post there is clear of every nominal pose: safe without the
+    # margin, unsafe with it.
+    config = SafetyConfig(horizon=2.0)
+    command = velocity = np.array([1.0, 1.0])
+    start = np.array([0.0, 0.0, 0.0, *velocity])
+    tighter = held_command_rollout(start, (command * [1.0, 1.3])[None], np.array([2.0]), 400)
+    nominal = held_command_rollout(start, command[None], np.array([2.0]), 400)
+    assert np.allclose(nominal[0, -1, :2], [np.sin(2.0), 1.0 - np.cos(2.0)], atol=0.01)
+    radius = 1.0 / 1.3
+    hand = radius * np.array([np.sin(2.6), 1.0 - np.cos(2.6)])
+    assert np.allclose(tighter[0, -1, :2], hand, atol=0.03)
+    post = hand[None]
+    assert not contains_points(post, nominal[0, :, :3], JACKAL.footprint).any()
+    assert command_is_safe(command, velocity, post, config)
+    margined = SafetyConfig(horizon=2.0, turn_rate_margin=0.3)
+    assert not command_is_safe(command, velocity, post, margined)
+    # a batch keeps each command's own answer: braking to a straight line misses the post
+    both = commands_are_safe(np.array([command, [1.0, 0.0]]), velocity, post, margined)
+    assert both.tolist() == [False, True]
+    with pytest.raises(ValueError, match="turn_rate_margin"):
+        SafetyConfig(turn_rate_margin=-0.1)
+
+
 def test_checked_poses_follow_travel_and_rotation():
     config = SafetyConfig()
     command = np.array([[0.1, 2.0]])

@@ -161,6 +161,12 @@ class SafetyConfig:
     # braking comes too late; one control period (0.04 s) makes "stop at the next step"
     # always available. None: no braking tail (the paper's check).
     brake_after: float | None = None
+    # Also check each command with its turn rate scaled by 1 + this: a command is safe
+    # only if both arcs are. The multibody Jackal of ``--realism jackal`` turns tighter
+    # than commanded at speed (1 m/s at 1 rad/s: a 0.815 m arc, 23 % tighter;
+    # benchmarks/bench_jackal_fidelity.py), and the check's nominal arc then misses the
+    # inside corner. 0: the nominal arc only.
+    turn_rate_margin: float = 0.0
 
     def __post_init__(self) -> None:
         positive = ("horizon", "step", "max_pose_travel", "max_pose_rotation")
@@ -176,6 +182,7 @@ class SafetyConfig:
             "turn_in_place_until",
             "local_goal_distance",
             "command_latency",
+            "turn_rate_margin",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:
@@ -403,9 +410,16 @@ def commands_are_safe(
     its :func:`check_horizons`, keeps the padded footprint (default the robot's planning
     footprint) clear of every scan point at :func:`checked_pose_count` poses. With a
     ``command_latency`` the rollouts start where the current velocity, held that long,
-    takes the robot. The rollouts use :meth:`SafetyConfig.rollout_robot`."""
+    takes the robot. The rollouts use :meth:`SafetyConfig.rollout_robot`; with a
+    ``turn_rate_margin`` each command is also rolled out turning that much faster."""
     footprint = robot.footprint if footprint is None else footprint
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
+    if config.turn_rate_margin > 0.0:
+        nominal = dataclasses.replace(config, turn_rate_margin=0.0)
+        tighter = commands * [1.0, 1.0 + config.turn_rate_margin]
+        both = np.concatenate([commands, tighter])
+        safe = commands_are_safe(both, velocity, scan_points_B, nominal, robot, footprint)
+        return safe[: len(commands)] & safe[len(commands) :]
     horizons = check_horizons(commands, config)
     num_poses = checked_pose_count(commands, velocity, horizons, config)
     start = np.array([0.0, 0.0, 0.0, velocity[0], velocity[1]])
