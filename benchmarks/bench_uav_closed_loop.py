@@ -12,28 +12,30 @@ Times are CPU times of the simulating thread (``time.thread_time``: another proc
 load on the shared machine does not count), measured by wrapping each component's
 callback; "plant, integrator, Drake" is the rest of the simulation's CPU time; A* (the
 planner's and the guide path's searches) and the CasADi solves are parts of planning.
-The set-up (forest, flight plane, the pair solver's CasADi Functions for 9 to 32 control
-points, built ahead here: once per process, ~1 s), the A* kernel's first call (numba
+The set-up (forest, flight plane, the pair solver's Functions for 9 to 32 control
+points, built ahead here: once per process, ~1.3 s with their compiled kernels from
+sx_jit's cache, ~11 s the first time on a machine), the A* kernel's first call (numba
 compiles it once per machine, ~1.7 s, and loads it from its cache after, ~0.25 s) and the
 l_i afterwards are not the loop's and are printed apart; larger plans (A*-guided tries)
 still build their Functions in the loop. Pin the process to one core for the wall-clock
 column (``taskset -c 0``); numpy and CasADi are set to one thread here.
 
 Measured (``taskset -c 1 nice -n 10``, a machine loaded by another session's runs; the
-previous commit measured 436-448 ms/s in the same session, the same trial)::
+previous commit, whose CasADi solves ran in CasADi's interpreter, measured 357-365 ms/s in
+the same session, the same trial)::
 
     trial: seed 100, 60.0 s simulated (cap), 101.7 m, 3 goals reached, SPL 0.854, ...
-    camera (160x120 rays of 640x480, 30 Hz)                   80.1         30.0
+    camera (160x120 rays of 640x480, 30 Hz)                   80.5         30.0
     fusion (30 Hz)                                            52.0         30.0
-    trajectory check (30 Hz)                                   6.6         29.3
-    planning (10 Hz + on collision)                          173.0         11.7
-      of which A* (numba)                                     13.8         82.6
-      of which CasADi solves                                 113.1         67.3
-    monitor (every step)                                      10.1        147.9
-    controller (100 Hz)                                       17.5        100.0
-    Ego-Planner system glue                                    7.0
-    plant, integrator, Drake (the rest)                       19.3
-    closed loop total (CPU)                                  365.6
+    trajectory check (30 Hz)                                   6.7         29.3
+    planning (10 Hz + on collision)                          112.3         11.7
+      of which A* (numba)                                     13.9         82.6
+      of which CasADi solves                                  52.7         67.3
+    monitor (every step)                                      10.4        147.9
+    controller (100 Hz)                                       17.9        100.0
+    Ego-Planner system glue                                    7.2
+    plant, integrator, Drake (the rest)                       20.0
+    closed loop total (CPU)                                  307.0
 
 Run: ``python benchmarks/bench_uav_closed_loop.py [--seconds 60] [--seed 100]``.
 """

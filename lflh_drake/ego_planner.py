@@ -106,6 +106,7 @@ import torch
 from lflh_drake import bspline
 from lflh_drake.datasets import PLAN_DT, PLAN_LENGTH
 from lflh_drake.geometry import Obstacles2D
+from lflh_drake.sx_jit import SxKernel
 
 CollisionModel = Literal["anchor", "ellipse", "exact"]
 COLLISION_MODELS = ("anchor", "ellipse", "exact")
@@ -905,8 +906,19 @@ class EgoPlanner:
         return free, iterations
 
 
-# (config, pair slots, n) -> (nlpsol, evaluate): the pair problems built so far.
-_PAIR_FUNCTIONS: dict[tuple[EgoPlannerConfig, int, int], tuple[ca.Function, ca.Function]] = {}
+class _PairFunctions(NamedTuple):
+    """One pair problem's Functions: (x, p) -> (f, g, H) and (f, g), both also compiled
+    (:mod:`lflh_drake.sx_jit`), and (H, g) -> -H^-1 g."""
+
+    derivatives: ca.Function
+    evaluate: ca.Function
+    step: ca.Function
+    derivatives_kernel: SxKernel
+    evaluate_kernel: SxKernel
+
+
+# (config, pair slots, n) -> the pair problems built so far.
+_PAIR_FUNCTIONS: dict[tuple[EgoPlannerConfig, int, int], _PairFunctions] = {}
 
 
 @dataclass(frozen=True, eq=False)
@@ -942,15 +954,18 @@ class EgoPairSolver:
     are given, as in Ego-Planner's optimiser. With the pairs fixed every term is convex and
     C2, and Js is positive definite on the free points, so there is one minimum; Newton's
     method with the exact Hessian and a backtracking (Armijo) line search reaches it in a
-    few steps, until the gradient's largest entry is below ``config.tolerance``. One
-    CasADi Function gives the cost, gradient and Newton step (sparse LDL^T of the banded
-    Hessian) and the line search runs in numpy: ~0.1 ms a step for 20 free points, where
-    CasADi's ``sqpmethod`` with ``qrqp`` spent ~0.3 ms on its QP and bookkeeping for the
-    same step. A Hessian that is numerically not positive definite (no descent) falls
-    back to a dense solve with a shifted Hessian. The knot span and lc are
-    parameters (time re-allocation stretches the knots, a colliding result doubles lc),
-    so one CasADi Function per number of control points n serves every solve; they are
-    built on first use (~40 ms) and cached for the process.
+    few steps, until the gradient's largest entry is below ``config.tolerance``. The cost,
+    gradient and Hessian come from one SX Function compiled to machine code
+    (:mod:`lflh_drake.sx_jit`: for 16 free points ~9 us, where CasADi's interpreter spent
+    ~105 us, with the same bits), the Newton step from CasADi's sparse LDL^T of the banded
+    Hessian, and the line search runs in numpy; CasADi's ``sqpmethod`` with ``qrqp`` spent
+    ~0.3 ms a step on its QP and bookkeeping alone. A Hessian that is numerically not
+    positive definite (no descent) falls back to a dense solve with a shifted Hessian. The
+    knot span and lc are parameters (time re-allocation stretches the knots, a colliding
+    result doubles lc), so one set of Functions per number of control points n serves
+    every solve; they are built on first use (~40 ms, plus ~0.5 s of compiling for 16
+    free points the first time on a machine, ~0.1 s from sx_jit's cache after) and cached
+    for the process.
 
     Pairs are given per control point in ``pair_slots`` slots; only the free points'
     pairs enter (Ego-Planner's distance cost runs over the same points).
@@ -973,7 +988,7 @@ class EgoPairSolver:
     def pair_slots(self) -> int:
         return self._slots
 
-    def _build(self, n: int) -> tuple[ca.Function, ca.Function]:
+    def _build(self, n: int) -> _PairFunctions:
         config, dim, slots = self._config, self._config.dim, self._slots
         free_count = n - 6
         x = ca.SX.sym("x", free_count * dim)
@@ -1009,26 +1024,24 @@ class EgoPairSolver:
         parameters = ca.vertcat(pins, knot_span, collision_weight, *bases, *directions, *masks)
         hessian, gradient = ca.hessian(cost, x)
         derivatives = ca.Function("ego_pairs_fgh", [x, parameters], [cost, gradient, hessian])
-        # The Newton step by CasADi's sparse LDL^T (the Hessian is banded: ~1/10 of it is
-        # non-zero), inside one call: ~2 x cheaper than numpy's dense solve of it.
-        x_mx, p_mx = ca.MX.sym("x", x.shape[0]), ca.MX.sym("p", parameters.shape[0])
-        f_mx, g_mx, h_mx = derivatives(x_mx, p_mx)
-        newton = ca.Function(
-            "ego_pairs_newton",
-            [x_mx, p_mx],
-            [f_mx, g_mx, -ca.solve(h_mx, g_mx, "ldl"), ca.densify(h_mx)],
-        )
         evaluate = ca.Function("ego_pairs_evaluate", [x, parameters], [cost, gradient])
-        return newton, evaluate
+        # The Newton step by CasADi's sparse LDL^T (the Hessian is banded: ~1/10 of it is
+        # non-zero): ~2 x cheaper than numpy's dense solve of it.
+        h_mx = ca.MX.sym("h", hessian.sparsity())
+        g_mx = ca.MX.sym("g", x.shape[0])
+        step = ca.Function("ego_pairs_step", [h_mx, g_mx], [-ca.solve(h_mx, g_mx, "ldl")])
+        return _PairFunctions(
+            derivatives, evaluate, step, SxKernel(derivatives), SxKernel(evaluate)
+        )
 
     def prepare(self, counts: Iterable[int]) -> None:
-        """Build the Functions for these numbers of control points now (~40 ms each)."""
+        """Build the Functions for these numbers of control points now (see the class)."""
         for n in counts:
             if int(n) != n or n < 7:
                 raise ValueError(f"numbers of control points must be integers >= 7, got {n}")
             self._functions_for(int(n))
 
-    def _functions_for(self, n: int) -> tuple[ca.Function, ca.Function]:
+    def _functions_for(self, n: int) -> _PairFunctions:
         # Shared by every solver of this process with the same settings: a flight's
         # planner is rebuilt with each diagram, the Functions need not be.
         key = (self._config, self._slots, n)
@@ -1085,7 +1098,7 @@ class EgoPairSolver:
             control_points, knot_span, pair_points, pair_directions, pair_mask, collision_weight
         )
         n = control_points.shape[0]
-        cost, gradient = self._functions_for(n)[1](x, parameters)
+        cost, gradient = self._functions_for(n).evaluate(x, parameters)
         return float(cost), np.asarray(gradient).reshape(n - 6, self._config.dim)
 
     def solve(
@@ -1114,7 +1127,7 @@ class EgoPairSolver:
         n, dim = control_points.shape[0], self._config.dim
         buffers = self._buffers.get(n)
         if buffers is None:
-            buffers = self._buffers[n] = _NewtonBuffers(*self._functions_for(n))
+            buffers = self._buffers[n] = _NewtonBuffers(self._functions_for(n))
         try:
             free, cost, success, iterations = self._minimise(buffers, x, parameters)
         except RuntimeError:
@@ -1149,7 +1162,7 @@ class EgoPairSolver:
                 return x, cost, True, iteration
             slope = float(gradient @ step)
             if not slope < 0.0:  # not a descent direction (or not finite): H is not PD
-                step = self._newton_step(hessian, gradient)
+                step = self._newton_step(buffers.dense(hessian), gradient)
                 slope = float(gradient @ step)
                 if not slope < 0.0:
                     return x, cost, False, iteration
@@ -1203,41 +1216,51 @@ class EgoPairSolver:
 
 
 class _NewtonBuffers:
-    """The pair solver's Functions evaluated on numpy memory (CasADi's ``buffer``): no
-    conversion of arguments and results, where a plain call spent ~200 us converting
-    ~500 parameters and a dense Hessian."""
+    """The pair solver's Functions evaluated on numpy memory: the compiled derivatives and
+    CasADi's ``buffer`` for the step, no conversion of arguments and results (a plain call
+    spent ~200 us converting ~500 parameters and a dense Hessian)."""
 
-    def __init__(self, newton: ca.Function, evaluate: ca.Function) -> None:
-        size = newton.size1_in(0)
+    def __init__(self, functions: _PairFunctions) -> None:
+        size = functions.derivatives.nnz_in(0)
         self._x = np.zeros(size)
-        self._p = np.zeros(newton.size1_in(1))
+        self._p = np.zeros(functions.derivatives.nnz_in(1))
         self._f = np.zeros(1)
         self._g = np.zeros(size)
+        self._h = np.zeros(functions.derivatives.nnz_out(2))
         self._step = np.zeros(size)
-        self._h = np.zeros((size, size))
-        self._newton_buffer, self._newton_eval = newton.buffer()
-        self._cost_buffer, self._cost_eval = evaluate.buffer()
         self._scratch = np.zeros(size)
-        for buffer in (self._newton_buffer, self._cost_buffer):
-            buffer.set_arg(0, memoryview(self._x))
-            buffer.set_arg(1, memoryview(self._p))
-            buffer.set_res(0, memoryview(self._f))
-        self._newton_buffer.set_res(1, memoryview(self._g))
-        self._newton_buffer.set_res(2, memoryview(self._step))
-        self._newton_buffer.set_res(3, memoryview(self._h))
-        self._cost_buffer.set_res(1, memoryview(self._scratch))
+        self._derivatives = functions.derivatives_kernel.bind(
+            [self._x, self._p], [self._f, self._g, self._h]
+        )
+        self._cost = functions.evaluate_kernel.bind([self._x, self._p], [self._f, self._scratch])
+        self._step_buffer, self._step_eval = functions.step.buffer()
+        self._step_buffer.set_arg(0, memoryview(self._h))
+        self._step_buffer.set_arg(1, memoryview(self._g))
+        self._step_buffer.set_res(0, memoryview(self._step))
+        # The Hessian's nonzeros (column by column) into a C-ordered array as its
+        # transpose: as the dense column-major copy CasADi wrote into it before.
+        rows, columns = functions.derivatives.sparsity_out(2).get_triplet()
+        self._dense_index = (np.asarray(columns), np.asarray(rows))
+        self._size = size
 
     def newton(
         self, x: np.ndarray, parameters: np.ndarray
     ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-        """Cost, gradient, Newton step -H^-1 g and Hessian (dense) at x (copies)."""
+        """Cost, gradient, Newton step -H^-1 g and the Hessian's nonzeros at x (copies)."""
         self._x[:], self._p[:] = x, parameters
-        self._newton_eval()
+        self._derivatives()
+        self._step_eval()
         return float(self._f[0]), self._g.copy(), self._step.copy(), self._h.copy()
+
+    def dense(self, nonzeros: np.ndarray) -> np.ndarray:
+        """The (size, size) Hessian of its nonzeros from :meth:`newton`."""
+        hessian = np.zeros((self._size, self._size))
+        hessian[self._dense_index] = nonzeros
+        return hessian
 
     def cost(self, x: np.ndarray, parameters: np.ndarray) -> float:
         self._x[:], self._p[:] = x, parameters
-        self._cost_eval()
+        self._cost()
         return float(self._f[0])
 
 

@@ -206,7 +206,7 @@ def test_newton_solve_matches_casadi_sqpmethod(solver):
     solution = solver.solve(control, ts, points, directions, mask, collision_weight=2.0)
     assert solution.success and 1 <= solution.iterations < 30
     x, parameters = solver._pack(control, ts, points, directions, mask, 2.0)
-    evaluate = solver._functions_for(n)[1]
+    evaluate = solver._functions_for(n).evaluate
     xs, ps = ca.MX.sym("x", x.size), ca.MX.sym("p", parameters.size)
     options = {"qpsol": "qrqp", "print_time": False, "print_iteration": False}
     options |= {"print_header": False, "print_status": False, "tol_du": 1e-12}
@@ -217,3 +217,26 @@ def test_newton_solve_matches_casadi_sqpmethod(solver):
     assert solution.cost == pytest.approx(
         solver.evaluate(solution.control_points, ts, points, directions, mask, 2.0)[0], rel=1e-12
     )
+
+
+def test_newton_buffers_give_casadis_derivatives_step_and_dense_hessian(solver):
+    # The compiled derivatives against CasADi's interpreter, bit for bit; the step is
+    # -H^-1 g and the dense Hessian CasADi's, at a point with active pairs.
+    control, ts = straight_problem(16)
+    n = control.shape[0]
+    points, directions, mask = np.zeros((n, 2, 3)), np.zeros((n, 2, 3)), np.zeros((n, 2))
+    points[5:11, 0] = control[5:11] + [0.0, 0.3, 0.0]
+    directions[5:11, 0] = [0.0, -1.0, 0.0]
+    mask[5:11, 0] = 1.0
+    x, parameters = solver._pack(control, ts, points, directions, mask, 1.5)
+    solver.solve(control, ts, points, directions, mask, 1.5)
+    buffers = solver._buffers[n]
+    cost, gradient, step, nonzeros = buffers.newton(x, parameters)
+    f, g, h = solver._functions_for(n).derivatives(x, parameters)
+    assert cost == float(f) and np.array_equal(gradient, np.asarray(g).ravel())
+    assert np.array_equal(nonzeros, np.asarray(h.nonzeros()))
+    dense = np.asarray(ca.densify(h))
+    assert np.array_equal(buffers.dense(nonzeros), dense.T)
+    assert np.count_nonzero(dense) < dense.size / 2  # banded: a sparse scatter was needed
+    np.testing.assert_allclose(step, -np.linalg.solve(dense, gradient), rtol=1e-10, atol=1e-12)
+    assert buffers.cost(x + step, parameters) < cost
