@@ -205,21 +205,16 @@ class SafetyConfig:
             raise ValueError("SafetyConfig needs turn_in_place_above >= turn_in_place_until")
         if self.goal_sight_half_width is not None and not self.goal_sight_half_width > 0.0:
             raise ValueError("SafetyConfig.goal_sight_half_width must be > 0 or null")
-        if self.check_linear_acceleration is not None and not (
-            math.isfinite(self.check_linear_acceleration) and self.check_linear_acceleration > 0.0
-        ):
-            raise ValueError(
-                "SafetyConfig.check_linear_acceleration must be a finite number > 0 (m/s^2) "
-                f"or null, got {self.check_linear_acceleration}"
-            )
-
-        if self.brake_after is not None and not (
-            math.isfinite(self.brake_after) and self.brake_after >= 0.0
-        ):
-            raise ValueError(
-                f"SafetyConfig.brake_after must be a finite number >= 0 (s) or null, got "
-                f"{self.brake_after}"
-            )
+        nullable = (("check_linear_acceleration", "> 0", "m/s^2"), ("brake_after", ">= 0", "s"))
+        for name, bound, unit in nullable:
+            value = getattr(self, name)
+            if value is not None and not (
+                math.isfinite(value) and (value > 0.0 if bound == "> 0" else value >= 0.0)
+            ):
+                raise ValueError(
+                    f"SafetyConfig.{name} must be a finite number {bound} ({unit}) or null, "
+                    f"got {value}"
+                )
 
     def rollout_robot(self, robot: JackalConfig) -> JackalConfig:
         """The robot model the check rolls commands out with: ``robot``, with
@@ -414,12 +409,9 @@ def commands_are_safe(
     ``turn_rate_margin`` each command is also rolled out turning that much faster."""
     footprint = robot.footprint if footprint is None else footprint
     commands = np.atleast_2d(np.asarray(commands, dtype=float))
-    if config.turn_rate_margin > 0.0:
-        nominal = dataclasses.replace(config, turn_rate_margin=0.0)
-        tighter = commands * [1.0, 1.0 + config.turn_rate_margin]
-        both = np.concatenate([commands, tighter])
-        safe = commands_are_safe(both, velocity, scan_points_B, nominal, robot, footprint)
-        return safe[: len(commands)] & safe[len(commands) :]
+    count = len(commands)
+    if config.turn_rate_margin > 0.0:  # the tighter arcs ride in the same batch
+        commands = np.concatenate([commands, commands * [1.0, 1.0 + config.turn_rate_margin]])
     horizons = check_horizons(commands, config)
     num_poses = checked_pose_count(commands, velocity, horizons, config)
     start = np.array([0.0, 0.0, 0.0, velocity[0], velocity[1]])
@@ -446,7 +438,8 @@ def commands_are_safe(
     hits = contains_points(points[~inside_now], poses, footprint, config.padding)
     if len(margin_points):
         hits |= contains_points(margin_points, poses, robot.collision_footprint)
-    return ~hits.reshape(len(commands), -1).any(axis=1)
+    safe = ~hits.reshape(len(commands), -1).any(axis=1)
+    return safe.reshape(-1, count).all(axis=0)  # nominal and tighter arc alike
 
 
 def _braking_tails(
